@@ -1,0 +1,34 @@
+# GEA Suite: `make setup` installs everything (venv at .venv/, Debian packages for headless
+# rendering), `make test` runs the default test suite, `make demo` runs the smoke leaderboard.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+EXTRAS ?= all,dev
+
+.PHONY: setup system-deps venv test test-slow lint demo clean
+
+setup: system-deps venv
+
+system-deps:
+	bash scripts/install-system-deps.sh
+
+venv:
+	test -x $(PY) || python3.11 -m venv $(VENV) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e ".[$(EXTRAS)]"
+
+test:
+	MUJOCO_GL=egl SDL_VIDEODRIVER=dummy $(PY) -m pytest -q
+
+test-slow:
+	MUJOCO_GL=egl SDL_VIDEODRIVER=dummy $(PY) -m pytest -q -m slow
+
+lint:
+	$(VENV)/bin/ruff check .
+
+demo:
+	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent expert --suite smoke --out runs/smoke-expert
+	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent random --suite smoke --out runs/smoke-random
+	$(VENV)/bin/gea-leaderboard compare runs/smoke-expert runs/smoke-random --out runs/smoke-compare
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache

@@ -1,0 +1,324 @@
+"""``benchmarks.yaml``: the single source of truth for benchmarks, tasks, splits and references.
+
+The file maps onto the dataclasses below and is validated on load; every error names the key
+path of the bad value (``benchmarks.babyai.splits.test: ...``). ``GEA_BENCHMARKS`` points at
+another file.
+"""
+
+from __future__ import annotations
+
+import difflib
+import functools
+import hashlib
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from gea_envs.core import SeedRange
+
+DEFAULT_PATH = Path(__file__).resolve().parent.parent / "benchmarks.yaml"
+SCORE_KINDS = ("success", "normalized")
+NORMALIZER_KINDS = ("minmax", "abs_human")
+
+
+class BenchmarksConfigError(ValueError):
+    """``benchmarks.yaml`` is malformed; the message names the file and the key path."""
+
+
+def suggest(name: str, known: list[str] | tuple[str, ...]) -> str:
+    """`` Did you mean: 'x'?`` for the close matches of ``name`` among ``known`` (or '')."""
+    close = difflib.get_close_matches(name, list(known), n=3, cutoff=0.5)
+    return f" Did you mean: {', '.join(repr(c) for c in close)}?" if close else ""
+
+
+@dataclass(frozen=True)
+class PriorWork:
+    score: float
+    method: str
+    kind: str  # "specialist" | "generalist"
+    source: str
+    comparable: bool = True  # False where the paper greys it out (extra inputs, other protocol)
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    name: str
+    paper_score: float | None = None
+    random_score: float | None = None  # normaliser constants, where the benchmark has them
+    reference_score: float | None = None
+
+
+@dataclass(frozen=True)
+class BenchmarkConfig:
+    key: str
+    name: str
+    entry_point: str
+    extra: str
+    category: str
+    generalisation: str
+    render_size: int
+    episodes: int
+    splits: dict[str, SeedRange]
+    tasks: dict[str, TaskConfig]
+    max_steps: int | None = None
+    score: str = "success"
+    normalizer: str | None = None
+    normalizer_source: str | None = None
+    paper_score: float | None = None
+    paper_num_tasks: str | None = None
+    prior_work: tuple[PriorWork, ...] = ()
+
+    def env_id(self, task: str) -> str:
+        self.task(task)
+        return f"gea/{self.name}-{task}-v0"
+
+    def task(self, task: str) -> TaskConfig:
+        if task not in self.tasks:
+            raise KeyError(f"unknown task {task!r} of benchmark {self.key!r}.{suggest(task, list(self.tasks))}")
+        return self.tasks[task]
+
+    def check_split(self, split: str) -> None:
+        if split not in self.splits:
+            raise KeyError(
+                f"unknown split {split!r} of benchmark {self.key!r}; known: {sorted(self.splits)}."
+                f"{suggest(split, list(self.splits))}"
+            )
+
+
+@dataclass(frozen=True)
+class SuiteConfig:
+    name: str
+    description: str
+    split: str
+    episodes: int | None  # None: each benchmark's own protocol count
+    tasks: dict[str, tuple[str, ...]]
+
+
+@dataclass(frozen=True)
+class BenchmarksFile:
+    path: Path
+    sha256: str
+    benchmarks: dict[str, BenchmarkConfig]
+    suites: dict[str, SuiteConfig] = field(default_factory=dict)
+
+    def benchmark(self, key: str) -> BenchmarkConfig:
+        if key not in self.benchmarks:
+            raise KeyError(f"unknown benchmark {key!r}; known: {sorted(self.benchmarks)}.{suggest(key, list(self.benchmarks))}")
+        return self.benchmarks[key]
+
+    def suite(self, name: str) -> SuiteConfig:
+        if name not in self.suites:
+            raise KeyError(f"unknown suite {name!r}; known: {sorted(self.suites)}.{suggest(name, list(self.suites))}")
+        return self.suites[name]
+
+
+class _Node:
+    """A YAML value plus its key path, so that every type error says where it is."""
+
+    def __init__(self, value: Any, path: str, file: Path):
+        self.value, self.path, self.file = value, path, file
+
+    def fail(self, message: str) -> BenchmarksConfigError:
+        return BenchmarksConfigError(f"{self.file}: {self.path}: {message}")
+
+    def child(self, key: str, required: bool = True, default: Any = None) -> _Node:
+        mapping = self.mapping()
+        if key not in mapping:
+            if required:
+                raise self.fail(f"missing required key {key!r}")
+            return _Node(default, f"{self.path}.{key}", self.file)
+        return _Node(mapping[key], f"{self.path}.{key}", self.file)
+
+    def mapping(self) -> dict[str, Any]:
+        if not isinstance(self.value, dict):
+            raise self.fail(f"expected a mapping, got {type(self.value).__name__}")
+        return self.value
+
+    def items(self) -> list[tuple[str, _Node]]:
+        return [(str(k), _Node(v, f"{self.path}.{k}", self.file)) for k, v in self.mapping().items()]
+
+    def only_keys(self, allowed: set[str]) -> None:
+        unknown = set(self.mapping()) - allowed
+        if unknown:
+            bad = sorted(unknown)[0]
+            raise self.fail(f"unknown key {bad!r}; allowed: {sorted(allowed)}.{suggest(bad, sorted(allowed))}")
+
+    def string(self) -> str:
+        if not isinstance(self.value, str) or not self.value:
+            raise self.fail(f"expected a non-empty string, got {self.value!r}")
+        return self.value
+
+    def optional_string(self) -> str | None:
+        return None if self.value is None else self.string()
+
+    def integer(self, minimum: int = 0) -> int:
+        if not isinstance(self.value, int) or isinstance(self.value, bool) or self.value < minimum:
+            raise self.fail(f"expected an integer >= {minimum}, got {self.value!r}")
+        return self.value
+
+    def optional_integer(self, minimum: int = 0) -> int | None:
+        return None if self.value is None else self.integer(minimum)
+
+    def number(self) -> float | None:
+        if self.value is None:
+            return None
+        if not isinstance(self.value, (int, float)) or isinstance(self.value, bool):
+            raise self.fail(f"expected a number, got {self.value!r}")
+        return float(self.value)
+
+    def choice(self, options: tuple[str, ...]) -> str:
+        if self.value not in options:
+            raise self.fail(f"expected one of {list(options)}, got {self.value!r}")
+        return self.value
+
+    def seed_range(self) -> SeedRange:
+        v = self.value
+        if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, int) for x in v)):
+            raise self.fail(f"expected a seed range [start, stop] of two integers, got {v!r}")
+        try:
+            return SeedRange(v[0], v[1])
+        except ValueError as err:
+            raise self.fail(str(err)) from err
+
+
+_BENCHMARK_KEYS = {
+    "name", "entry_point", "extra", "category", "generalisation", "render_size", "episodes",
+    "splits", "tasks", "max_steps", "score", "normalizer", "normalizer_source", "paper",
+}
+
+
+def _parse_benchmark(key: str, node: _Node) -> BenchmarkConfig:
+    node.only_keys(_BENCHMARK_KEYS)
+    splits = {name: split.seed_range() for name, split in node.child("splits").items()}
+    if not splits:
+        raise node.child("splits").fail("declare at least one split")
+    names = sorted(splits)
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            if splits[a].overlaps(splits[b]):
+                raise node.child("splits").fail(f"seed ranges of {a!r} and {b!r} overlap; splits must be disjoint")
+    tasks: dict[str, TaskConfig] = {}
+    for name, task in node.child("tasks").items():
+        task_data = task.value if task.value is not None else {}
+        task = _Node(task_data, task.path, task.file)
+        task.only_keys({"paper", "random", "reference"})
+        tasks[name] = TaskConfig(
+            name=name,
+            paper_score=task.child("paper", False).number(),
+            random_score=task.child("random", False).number(),
+            reference_score=task.child("reference", False).number(),
+        )
+    if not tasks:
+        raise node.child("tasks").fail("declare at least one task")
+    paper = _Node(node.child("paper", False, {}).value or {}, f"{node.path}.paper", node.file)
+    paper.only_keys({"gea", "num_tasks", "prior_work"})
+    prior = []
+    for i, item in enumerate(paper.child("prior_work", False, []).value or []):
+        p = _Node(item, f"{paper.path}.prior_work[{i}]", node.file)
+        p.only_keys({"score", "method", "kind", "source", "comparable"})
+        score = p.child("score").number()
+        prior.append(
+            PriorWork(
+                score=float(score),  # type: ignore[arg-type]
+                method=p.child("method").string(),
+                kind=p.child("kind").choice(("specialist", "generalist")),
+                source=p.child("source").string(),
+                comparable=bool(p.child("comparable", False, True).value),
+            )
+        )
+    normalizer = node.child("normalizer", False).value
+    if normalizer is not None:
+        node.child("normalizer").choice(NORMALIZER_KINDS)
+        for name, task in tasks.items():
+            if task.random_score is None or task.reference_score is None:
+                raise node.child("tasks").child(name).fail("a normalized benchmark needs 'random' and 'reference' per task")
+    num_tasks = paper.child("num_tasks", False).value
+    return BenchmarkConfig(
+        key=key,
+        name=node.child("name").string(),
+        entry_point=node.child("entry_point").string(),
+        extra=node.child("extra").string(),
+        category=node.child("category").string(),
+        generalisation=node.child("generalisation").string(),
+        render_size=node.child("render_size").integer(minimum=8),
+        episodes=node.child("episodes").integer(minimum=1),
+        splits=splits,
+        tasks=tasks,
+        max_steps=node.child("max_steps", False).optional_integer(minimum=1),
+        score=node.child("score", False, "success").choice(SCORE_KINDS),
+        normalizer=normalizer,
+        normalizer_source=node.child("normalizer_source", False).optional_string(),
+        paper_score=paper.child("gea", False).number(),
+        paper_num_tasks=None if num_tasks is None else str(num_tasks),
+        prior_work=tuple(prior),
+    )
+
+
+def _parse_suite(name: str, node: _Node, benchmarks: dict[str, BenchmarkConfig]) -> SuiteConfig:
+    node.only_keys({"description", "split", "episodes", "benchmarks"})
+    split = node.child("split", False, "test").string()
+    tasks: dict[str, tuple[str, ...]] = {}
+    for key, task_list in node.child("benchmarks").items():
+        if key not in benchmarks:
+            raise task_list.fail(f"unknown benchmark {key!r}.{suggest(key, list(benchmarks))}")
+        bench = benchmarks[key]
+        if split not in bench.splits:
+            raise node.child("split").fail(f"benchmark {key!r} has no split {split!r}")
+        if task_list.value == "all":
+            tasks[key] = tuple(bench.tasks)
+            continue
+        if not isinstance(task_list.value, list) or not task_list.value:
+            raise task_list.fail(f"expected a list of task names or 'all', got {task_list.value!r}")
+        for task in task_list.value:
+            if task not in bench.tasks:
+                raise task_list.fail(f"unknown task {task!r} of {key!r}.{suggest(str(task), list(bench.tasks))}")
+        tasks[key] = tuple(task_list.value)
+    return SuiteConfig(
+        name=name,
+        description=node.child("description").string(),
+        split=split,
+        episodes=node.child("episodes", False).optional_integer(minimum=1),
+        tasks=tasks,
+    )
+
+
+def parse_benchmarks(text: str, path: Path) -> BenchmarksFile:
+    """Parse and validate the text of a benchmarks file; errors name ``path`` and the key path."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise BenchmarksConfigError(f"{path}: not valid YAML: {err}") from err
+    root = _Node(data, "<root>", path)
+    root.only_keys({"version", "benchmarks", "suites"})
+    if root.child("version").value != 1:
+        raise root.child("version").fail(f"unsupported version {root.child('version').value!r}; expected 1")
+    benchmarks = {key: _parse_benchmark(key, node) for key, node in root.child("benchmarks").items()}
+    seen: dict[str, str] = {}
+    for key, bench in benchmarks.items():
+        if bench.name in seen:
+            raise root.child("benchmarks").child(key).fail(f"name {bench.name!r} is already used by {seen[bench.name]!r}")
+        seen[bench.name] = key
+    suites = {
+        name: _parse_suite(name, node, benchmarks)
+        for name, node in root.child("suites", False, {}).items()
+    } if root.child("suites", False).value else {}
+    return BenchmarksFile(path=path, sha256=hashlib.sha256(text.encode()).hexdigest(), benchmarks=benchmarks, suites=suites)
+
+
+def benchmarks_path() -> Path:
+    return Path(os.environ.get("GEA_BENCHMARKS", DEFAULT_PATH))
+
+
+def load_benchmarks(path: str | Path | None = None) -> BenchmarksFile:
+    """Load and validate ``benchmarks.yaml`` (``path``, else ``$GEA_BENCHMARKS``, else the repo's)."""
+    return _load_cached(Path(path) if path is not None else benchmarks_path())
+
+
+@functools.lru_cache(maxsize=8)
+def _load_cached(path: Path) -> BenchmarksFile:
+    if not path.is_file():
+        raise BenchmarksConfigError(f"{path}: benchmarks file not found (set GEA_BENCHMARKS to point at one)")
+    return parse_benchmarks(path.read_text(), path)

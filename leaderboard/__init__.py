@@ -1,0 +1,1 @@
+"""GEA Suite leaderboard: run any agent on the zero-shot splits of benchmarks.yaml."""
