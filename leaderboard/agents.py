@@ -1,0 +1,129 @@
+"""The agent protocol of the leaderboard, and the agents that ship with it.
+
+An agent acts on the common observation (``{"rgb", "instruction"}``) of a batch of envs that run
+in lockstep in one worker. Before each episode the runner calls ``reset(slot, spec, env, seed)``
+for the slot that starts it; then ``act(observations, slots)`` returns one action per slot, in
+the env's own format (a text action or a float vector). Agents must read only the
+:class:`~gea_envs.EmbodimentSpec`; the ``env`` handle exists for the privileged scripted
+expert, which reads the simulator state.
+
+Agents are named by a spec string:
+
+- ``expert``: the domain's scripted expert (``gea_envs.make_expert``)
+- ``random``: uniform over the text vocabulary, or uniform in the action box
+- ``module.path:Factory``: a third-party agent; ``Factory()`` (or ``Factory(arg)`` for
+  ``module.path:Factory=arg``) returns an object with ``reset`` and ``act``
+- schemes registered with :func:`register_agent` (``sb3:PATH``, ``gea:PATH`` when they land)
+
+Example:
+    >>> agent = make_agent("random")
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any, Callable, Protocol, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+from gea_envs import EmbodimentSpec, make_expert
+from gea_envs.benchmarks import suggest
+from gea_envs.core import Action, Expert
+
+
+class UnknownAgentError(ValueError):
+    """The agent spec string names no known agent."""
+
+
+class Agent(Protocol):
+    def reset(self, slot: int, spec: EmbodimentSpec, env: gym.Env, seed: int) -> None: ...
+
+    def act(self, observations: Sequence[dict[str, Any]], slots: Sequence[int]) -> list[Action]: ...
+
+
+AgentFactory = Callable[[str | None], Agent]
+_REGISTRY: dict[str, AgentFactory] = {}
+
+
+def register_agent(name: str) -> Callable[[AgentFactory], AgentFactory]:
+    """Register ``factory(arg)`` under ``name``; ``--agent name:arg`` (or ``name``) builds it."""
+
+    def decorator(factory: AgentFactory) -> AgentFactory:
+        _REGISTRY[name] = factory
+        return factory
+
+    return decorator
+
+
+def known_agents() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def make_agent(spec: str) -> Agent:
+    """Build an agent from its spec string (see the module docstring); errors list the known ones."""
+    if not isinstance(spec, str) or not spec.strip():
+        raise UnknownAgentError(f"empty agent spec; known agents: {known_agents()} or module.path:Factory")
+    name, _, arg = spec.strip().partition(":")
+    if name in _REGISTRY:
+        return _REGISTRY[name](arg or None)
+    if "." in name and arg:
+        return _import_agent(name, arg)
+    raise UnknownAgentError(
+        f"unknown agent {spec!r}; known agents: {known_agents()}, or a third-party 'module.path:Factory'."
+        f"{suggest(name, known_agents())}"
+    )
+
+
+def _import_agent(module_name: str, factory_spec: str) -> Agent:
+    factory_name, _, arg = factory_spec.partition("=")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as err:
+        raise UnknownAgentError(f"agent module {module_name!r} cannot be imported: {err}") from err
+    factory = getattr(module, factory_name, None)
+    if factory is None:
+        raise UnknownAgentError(f"module {module_name!r} has no agent factory {factory_name!r}")
+    agent = factory(arg) if arg else factory()
+    if not (callable(getattr(agent, "reset", None)) and callable(getattr(agent, "act", None))):
+        raise UnknownAgentError(f"{module_name}:{factory_name} returned {type(agent).__name__}, which lacks reset/act")
+    return agent
+
+
+@register_agent("expert")
+class ExpertAgent:
+    """The domain's scripted expert, one per env slot (experts follow their env across resets)."""
+
+    def __init__(self, arg: str | None = None):
+        if arg:
+            raise UnknownAgentError(f"the expert agent takes no argument, got {arg!r}")
+        self._experts: dict[int, tuple[gym.Env, Expert]] = {}
+
+    def reset(self, slot: int, spec: EmbodimentSpec, env: gym.Env, seed: int) -> None:
+        if slot not in self._experts or self._experts[slot][0] is not env:
+            self._experts[slot] = (env, make_expert(env))
+
+    def act(self, observations: Sequence[dict[str, Any]], slots: Sequence[int]) -> list[Action]:
+        return [self._experts[slot][1].act(obs) for obs, slot in zip(observations, slots)]
+
+
+@register_agent("random")
+class RandomAgent:
+    """Uniform random actions from the spec, seeded per episode (so results are reproducible)."""
+
+    def __init__(self, arg: str | None = None):
+        if arg:
+            raise UnknownAgentError(f"the random agent takes no argument, got {arg!r}")
+        self._slots: dict[int, tuple[EmbodimentSpec, np.random.Generator]] = {}
+
+    def reset(self, slot: int, spec: EmbodimentSpec, env: gym.Env, seed: int) -> None:
+        self._slots[slot] = (spec, np.random.default_rng(seed))
+
+    def act(self, observations: Sequence[dict[str, Any]], slots: Sequence[int]) -> list[Action]:
+        return [self._act_one(*self._slots[slot]) for slot in slots]
+
+    @staticmethod
+    def _act_one(spec: EmbodimentSpec, rng: np.random.Generator) -> Action:
+        if spec.action_type == "text":
+            return spec.text_actions[int(rng.integers(len(spec.text_actions)))]
+        return rng.uniform(spec.action_low, spec.action_high, size=spec.action_dim).astype(np.float32)

@@ -1,0 +1,218 @@
+"""Tables (Markdown, CSV, LaTeX, HTML), the bar plot and the HTML page of one or more runs.
+
+One table model serves a single run and ``compare``: a column per run, beside the paper's GEA
+number and prior work from benchmarks.yaml. Everything here reads scores, never episodes.
+"""
+
+from __future__ import annotations
+
+import csv
+import html
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+from leaderboard.metrics import BenchmarkScore
+
+
+@dataclass
+class RunScores:
+    label: str
+    benchmarks: list[BenchmarkScore]
+    videos: dict[tuple[str, str], list[str]] | None = None  # (benchmark, task) -> relative paths
+    root: Path | None = None
+
+
+@dataclass
+class Table:
+    title: str
+    headers: list[str]
+    rows: list[list[str]]
+
+
+def _fmt(value: float | None) -> str:
+    return "–" if value is None else f"{value:.1f}"
+
+
+def _with_ci(score: BenchmarkScore) -> str:
+    text = _fmt(score.score)
+    if score.mean_ci:
+        text += f" [{score.mean_ci[0]:.1f}, {score.mean_ci[1]:.1f}]"
+    if score.errors:
+        text += f" ({score.errors} err)"
+    return text
+
+
+def _prior(score: BenchmarkScore) -> str:
+    parts = []
+    for p in score.prior_work:
+        note = "" if p.comparable else ", not comparable"
+        parts.append(f"{p.score:.1f} {p.method} ({p.kind[0].upper()}{note})")
+    return "; ".join(parts) or "–"
+
+
+def main_table(runs: list[RunScores]) -> Table:
+    """The paper's zero-shot table: one row per benchmark, one score column per run (plus the
+    IQM for a single run), beside the paper's GEA number and prior work."""
+    by_run = [{s.benchmark: s for s in run.benchmarks} for run in runs]
+    keys: list[str] = []
+    for scores in by_run:
+        keys += [k for k in scores if k not in keys]
+    single = len(runs) == 1
+    headers = ["Category", "Benchmark"] + [r.label for r in runs] + (["IQM [95% CI]"] if single else [])
+    headers += ["GEA (paper)", "Prior work (paper)", "# Tasks (ours / paper)", "Generalisation"]
+    rows = []
+    for key in keys:
+        ref = next(s[key] for s in by_run if key in s)
+        row = [ref.category, ref.name] + [_with_ci(s[key]) if key in s else "–" for s in by_run]
+        if single:
+            row.append(_fmt(ref.iqm) + (f" [{ref.iqm_ci[0]:.1f}, {ref.iqm_ci[1]:.1f}]" if ref.iqm_ci else ""))
+        row += [_fmt(ref.paper), _prior(ref), f"{len(ref.tasks)} / {ref.paper_num_tasks or '–'}", ref.generalisation]
+        rows.append(row)
+    return Table("Zero-shot generalisation (score in %, mean over tasks [95% bootstrap CI])", headers, rows)
+
+
+def task_table(runs: list[RunScores], benchmark: str) -> Table:
+    """Per-task breakdown of one benchmark, like the paper's appendix tables."""
+    tasks: list[str] = []
+    cells: list[dict[str, str]] = []
+    paper: dict[str, float | None] = {}
+    name = benchmark
+    for run in runs:
+        column = {}
+        for score in run.benchmarks:
+            if score.benchmark != benchmark:
+                continue
+            name = score.name
+            for t in score.tasks:
+                tasks += [t.task] if t.task not in tasks else []
+                column[t.task] = _fmt(t.score) + (f" ({t.errors} err)" if t.errors else "")
+                paper[t.task] = t.paper
+        cells.append(column)
+    headers = ["Task"] + [r.label for r in runs] + ["GEA (paper)"]
+    rows = [[t] + [c.get(t, "–") for c in cells] + [_fmt(paper.get(t))] for t in tasks]
+    return Table(f"{name}: per-task score (%)", headers, rows)
+
+
+def to_markdown(table: Table) -> str:
+    lines = [f"### {table.title}", "", "| " + " | ".join(table.headers) + " |",
+             "|" + "|".join("---" for _ in table.headers) + "|"]
+    lines += ["| " + " | ".join(c.replace("|", "\\|") for c in row) + " |" for row in table.rows]
+    return "\n".join(lines) + "\n"
+
+
+def to_csv(table: Table) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer)
+    writer.writerow(table.headers)
+    writer.writerows(table.rows)
+    return buffer.getvalue()
+
+
+def _latex_escape(text: str) -> str:
+    for a, b in (("\\", r"\textbackslash{}"), ("&", r"\&"), ("%", r"\%"), ("_", r"\_"), ("#", r"\#"),
+                 ("–", "--"), ("[", "{[}"), ("]", "{]}")):
+        text = text.replace(a, b)
+    return text
+
+
+def to_latex(table: Table) -> str:
+    lines = [r"\begin{tabular}{" + "l" * len(table.headers) + "}", r"\toprule",
+             " & ".join(rf"\textbf{{{_latex_escape(h)}}}" for h in table.headers) + r" \\", r"\midrule"]
+    lines += [" & ".join(_latex_escape(c) for c in row) + r" \\" for row in table.rows]
+    lines += [r"\bottomrule", r"\end{tabular}"]
+    return "\n".join(lines) + "\n"
+
+
+def to_html_table(table: Table) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in table.headers)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" for row in table.rows)
+    return f"<h3>{html.escape(table.title)}</h3>\n<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>\n"
+
+
+def bar_plot(runs: list[RunScores], path: Path) -> None:
+    """Benchmark scores per run with 95% CIs, beside the paper's GEA numbers."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    keys: list[str] = []
+    for run in runs:
+        keys += [s.benchmark for s in run.benchmarks if s.benchmark not in keys]
+    width = 0.8 / (len(runs) + 1)
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.6 * len(keys) * (len(runs) + 1) / 2), 3.2))
+    x = np.arange(len(keys))
+    names = {}
+    paper = {}
+    for i, run in enumerate(runs):
+        scores = {s.benchmark: s for s in run.benchmarks}
+        values, low, high = [], [], []
+        for key in keys:
+            s = scores.get(key)
+            names[key] = s.name if s else names.get(key, key)
+            if s is not None and s.paper is not None:
+                paper[key] = s.paper
+            values.append(s.score if s else 0.0)
+            ci = s.mean_ci if s and s.mean_ci else (values[-1], values[-1])
+            low.append(values[-1] - ci[0])
+            high.append(ci[1] - values[-1])
+        ax.bar(x + i * width, values, width, yerr=[low, high], capsize=3, label=run.label)
+    ax.bar(x + len(runs) * width, [paper.get(k, 0.0) for k in keys], width, label="GEA (paper)", color="lightgrey")
+    ax.set_xticks(x + width * len(runs) / 2, [names[k] for k in keys])
+    ax.set_ylabel("score (%)")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+_CSS = """body{font-family:sans-serif;margin:2em;max-width:1200px}table{border-collapse:collapse;margin:1em 0}
+td,th{border:1px solid #ccc;padding:4px 8px;text-align:left}th{background:#f3f3f3}video{margin:4px}"""
+
+
+def html_page(runs: list[RunScores], tables: list[Table], plot_file: str | None, title: str, meta: str) -> str:
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
+             f"<style>{_CSS}</style></head><body>", f"<h1>{html.escape(title)}</h1>",
+             f"<p class='meta'>{html.escape(meta)}</p>"]
+    parts += [to_html_table(t) for t in tables[:1]]
+    if plot_file:
+        parts.append(f"<img id='plot' src='{html.escape(plot_file)}' alt='scores with 95% CIs'>")
+    parts += [to_html_table(t) for t in tables[1:]]
+    for run in runs:
+        if not run.videos:
+            continue
+        parts.append(f"<h2>Videos: {html.escape(run.label)}</h2>")
+        for (bench, task), paths in sorted(run.videos.items()):
+            parts.append(f"<h4>{html.escape(bench)} / {html.escape(task)}</h4><p>")
+            parts += [f"<a class='video' href='{html.escape(p)}'>{html.escape(Path(p).name)}</a> " for p in paths]
+            parts.append("</p>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def write_report(runs: list[RunScores], out_dir: Path, title: str, meta: str = "") -> dict[str, Path]:
+    """Write tables (md, csv, tex), the plot (png) and ``index.html`` into ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tables = [main_table(runs)]
+    keys: list[str] = []
+    for run in runs:
+        keys += [s.benchmark for s in run.benchmarks if s.benchmark not in keys]
+    tables += [task_table(runs, key) for key in keys]
+    files = {
+        "markdown": out_dir / "results.md",
+        "csv": out_dir / "results.csv",
+        "latex": out_dir / "results.tex",
+        "plot": out_dir / "scores.png",
+        "html": out_dir / "index.html",
+    }
+    files["markdown"].write_text(f"# {title}\n\n{meta}\n\n" + "\n".join(to_markdown(t) for t in tables))
+    files["csv"].write_text(to_csv(tables[0]))
+    for key, table in zip(keys, tables[1:]):
+        (out_dir / f"tasks_{key}.csv").write_text(to_csv(table))
+    files["latex"].write_text("\n".join(f"% {t.title}\n" + to_latex(t) for t in tables))
+    bar_plot(runs, files["plot"])
+    files["html"].write_text(html_page(runs, tables, files["plot"].name, title, meta))
+    return files

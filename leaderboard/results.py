@@ -1,0 +1,193 @@
+"""Per-episode results (JSONL, append-and-flush) and the run manifest.
+
+``episodes.jsonl`` gets one line per finished episode, written with a single ``write`` plus
+``flush`` and ``fsync``: after a ``kill -9`` at most the last line is half-written, and it is
+dropped when the run resumes. ``manifest.json`` records what produced the results.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import subprocess
+import sys
+from dataclasses import asdict, dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Iterable
+
+RESULTS_FILE = "episodes.jsonl"
+MANIFEST_FILE = "manifest.json"
+TRACKED_PACKAGES = (
+    "gea-suite", "gymnasium", "numpy", "minigrid", "metaworld", "mujoco", "torch",
+    "stable-baselines3", "transformers", "rliable", "ray",
+)
+
+
+class ResultsFileError(ValueError):
+    """A results file or output directory cannot be used; the message says which and why."""
+
+
+@dataclass(frozen=True)
+class EpisodeKey:
+    benchmark: str
+    task: str
+    split: str
+    episode: int
+
+
+@dataclass
+class EpisodeRecord:
+    benchmark: str
+    task: str
+    split: str
+    episode: int
+    seed: int
+    status: str  # "ok" | "error"
+    success: bool = False
+    episode_return: float = 0.0
+    length: int = 0
+    normalized_score: float = 0.0
+    invalid_actions: int = 0
+    wall_time_s: float = 0.0
+    sim_seed: int | None = None
+    instruction: str = ""
+    attempts: int = 1
+    error: str | None = None
+    video: str | None = None
+
+    @property
+    def key(self) -> EpisodeKey:
+        return EpisodeKey(self.benchmark, self.task, self.split, self.episode)
+
+    def to_json(self) -> str:
+        data = asdict(self)
+        data["return"] = data.pop("episode_return")
+        return json.dumps(data, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> EpisodeRecord:
+        data = dict(data)
+        data["episode_return"] = data.pop("return")
+        return cls(**data)
+
+
+def read_records(path: Path, repair: bool = False) -> list[EpisodeRecord]:
+    """Read a results file. A half-written last line (no newline) is ignored, or cut off when
+    ``repair``; any other malformed line is a :class:`ResultsFileError` naming its line number."""
+    if not path.exists():
+        return []
+    raw = path.read_bytes()
+    complete_end = raw.rfind(b"\n") + 1
+    if repair and complete_end < len(raw):
+        with path.open("r+b") as handle:
+            handle.truncate(complete_end)
+    records = []
+    for number, line in enumerate(raw[:complete_end].decode("utf-8", errors="replace").splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            records.append(EpisodeRecord.from_dict(json.loads(line)))
+        except (json.JSONDecodeError, TypeError, KeyError) as err:
+            raise ResultsFileError(f"{path}:{number}: malformed episode record ({err}): {line[:120]!r}") from err
+    return records
+
+
+class ResultsWriter:
+    """Appends episode records durably; knows which episodes are already done."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.done: dict[EpisodeKey, EpisodeRecord] = {r.key: r for r in read_records(path, repair=True)}
+        self._handle = path.open("a", encoding="utf-8")
+
+    def write(self, record: EpisodeRecord) -> None:
+        if record.key in self.done:
+            raise ResultsFileError(f"episode {record.key} is already recorded in {self.path}")
+        self._handle.write(record.to_json() + "\n")
+        self._handle.flush()
+        os.fsync(self._handle.fileno())
+        self.done[record.key] = record
+
+    def close(self) -> None:
+        self._handle.close()
+
+    def __enter__(self) -> ResultsWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@dataclass
+class RunManifest:
+    agent: str
+    seed: int
+    split: str
+    episodes: dict[str, dict[str, int]]  # benchmark -> task -> number of episodes
+    benchmarks_file: str
+    benchmarks_sha256: str
+    command: list[str] = field(default_factory=lambda: list(sys.argv))
+    git_commit: str | None = None
+    packages: dict[str, str] = field(default_factory=dict)
+    python: str = field(default_factory=platform.python_version)
+    label: str | None = None
+    max_steps: int | None = None
+
+    def identity(self) -> dict[str, Any]:
+        """What must match for a resumed run to be the same run."""
+        return {"agent": self.agent, "seed": self.seed, "split": self.split, "max_steps": self.max_steps}
+
+    def save(self, out_dir: Path) -> None:
+        tmp = out_dir / (MANIFEST_FILE + ".tmp")
+        tmp.write_text(json.dumps(asdict(self), indent=2, sort_keys=True))
+        tmp.replace(out_dir / MANIFEST_FILE)
+
+    @classmethod
+    def load(cls, out_dir: Path) -> RunManifest:
+        path = out_dir / MANIFEST_FILE
+        try:
+            return cls(**json.loads(path.read_text()))
+        except FileNotFoundError as err:
+            raise ResultsFileError(f"{out_dir} is not a leaderboard run: no {MANIFEST_FILE}") from err
+        except (json.JSONDecodeError, TypeError) as err:
+            raise ResultsFileError(f"{path}: malformed manifest ({err})") from err
+
+
+def git_commit(repo: Path | None = None) -> str | None:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=repo or Path(__file__).parent, capture_output=True, text=True, timeout=5
+        )
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() or None
+
+
+def package_versions(names: Iterable[str] = TRACKED_PACKAGES) -> dict[str, str]:
+    versions = {}
+    for name in names:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return versions
+
+
+def file_sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def prepare_out_dir(out_dir: Path) -> None:
+    """Create ``out_dir`` or fail clearly when it cannot be written."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ResultsFileError(f"output path {out_dir} exists and is not a directory")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        probe = out_dir / ".write-test"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as err:
+        raise ResultsFileError(f"cannot write to output directory {out_dir}: {err.strerror or err}") from err

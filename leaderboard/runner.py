@@ -1,0 +1,388 @@
+"""Run an agent on benchmark episodes: plan, execute in isolated workers, record, resume.
+
+Every episode has a seed derived from (run seed, benchmark, task, episode index) alone, so the
+same command yields the same episodes whatever the number of workers or the executor. Episodes
+are grouped in chunks of ``batch_size`` episodes of one task; a worker runs a chunk's envs in
+lockstep so the agent acts on a batch. A failed episode (exception, or a worker process that
+died) is retried once, then recorded with ``status: "error"``; it is never dropped.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import multiprocessing as mp
+import os
+import time
+import traceback
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from multiprocessing.connection import Connection, wait
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import gymnasium as gym
+
+from gea_envs.benchmarks import BenchmarksFile, load_benchmarks
+from leaderboard.results import EpisodeRecord
+
+MAX_ATTEMPTS = 2  # first try + one retry
+
+
+def episode_seed(run_seed: int, benchmark: str, task: str, episode: int) -> int:
+    """A 31-bit seed that depends only on its arguments (stable across processes and machines)."""
+    digest = hashlib.sha256(f"{run_seed}/{benchmark}/{task}/{episode}".encode()).digest()
+    return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
+
+
+@dataclass(frozen=True)
+class EpisodeItem:
+    benchmark: str
+    task: str
+    split: str
+    episode: int
+    seed: int
+    env_id: str
+    attempts: int = 1
+
+
+@dataclass
+class RunConfig:
+    """What a worker needs to run episodes (picklable, sent to every worker)."""
+
+    agent: str
+    benchmarks_file: str
+    max_steps: int | None = None
+    video_dir: str | None = None
+    video_episodes: int = 0
+    render_size: int | None = None
+
+
+def plan_episodes(
+    benchmarks: BenchmarksFile, tasks: dict[str, list[str]], split: str, episodes: dict[str, int], run_seed: int
+) -> list[EpisodeItem]:
+    """All episodes of a run, in a fixed order (benchmark, task, index)."""
+    items = []
+    for key, task_names in tasks.items():
+        bench = benchmarks.benchmark(key)
+        bench.check_split(split)
+        for task in task_names:
+            env_id = bench.env_id(task)
+            for index in range(episodes[key]):
+                items.append(EpisodeItem(key, task, split, index, episode_seed(run_seed, key, task, index), env_id))
+    return items
+
+
+def make_chunks(items: list[EpisodeItem], batch_size: int) -> list[list[EpisodeItem]]:
+    chunks: list[list[EpisodeItem]] = []
+    for item in items:
+        if chunks and len(chunks[-1]) < batch_size and chunks[-1][0].env_id == item.env_id:
+            chunks[-1].append(item)
+        else:
+            chunks.append([item])
+    return chunks
+
+
+# -- inside a worker ---------------------------------------------------------------------------
+Event = tuple[str, Any]  # ("record", EpisodeRecord dict) | ("failed", (EpisodeItem, message))
+
+
+class ChunkRunner:
+    """Runs chunks of episodes with one agent, reusing envs across chunks of the same task."""
+
+    MAX_CACHED_TASKS = 2
+
+    def __init__(self, config: RunConfig):
+        from gea_envs import register_benchmarks
+        from leaderboard.agents import make_agent
+
+        os.environ["GEA_BENCHMARKS"] = config.benchmarks_file
+        self.config = config
+        self.benchmarks = load_benchmarks(config.benchmarks_file)
+        register_benchmarks(self.benchmarks)
+        self.agent = make_agent(config.agent)
+        self._envs: dict[str, list[gym.Env]] = {}
+
+    def _envs_for(self, env_id: str, split: str, count: int) -> list[gym.Env]:
+        envs = self._envs.pop(env_id, [])
+        while len(self._envs) >= self.MAX_CACHED_TASKS:
+            for env in self._envs.pop(next(iter(self._envs))):
+                env.close()
+        kwargs: dict[str, Any] = {"split": split}
+        if self.config.max_steps is not None:
+            kwargs["max_episode_steps"] = self.config.max_steps
+        if self.config.render_size is not None:
+            kwargs["render_size"] = self.config.render_size
+        while len(envs) < count:
+            envs.append(gym.make(env_id, **kwargs))
+        self._envs[env_id] = envs
+        for env in envs:
+            if env.unwrapped.split != split:  # type: ignore[attr-defined]
+                raise RuntimeError(f"cached env for {env_id} has split {env.unwrapped.split}, need {split}")  # type: ignore[attr-defined]
+        return envs
+
+    def run(self, chunk: list[EpisodeItem]) -> Iterator[Event]:
+        try:
+            envs = self._envs_for(chunk[0].env_id, chunk[0].split, len(chunk))
+        except Exception:  # noqa: BLE001 - the env could not be built: every episode failed
+            self._envs.pop(chunk[0].env_id, None)
+            message = traceback.format_exc(limit=4)
+            for item in chunk:
+                yield ("failed", (item, message))
+            return
+        yield from self._run_lockstep(chunk, envs)
+
+    def _run_lockstep(self, chunk: list[EpisodeItem], envs: list[gym.Env]) -> Iterator[Event]:
+        from gea_envs import spec_of
+        from leaderboard.metrics import normalized_score
+
+        active: dict[int, dict[str, Any]] = {}
+        for slot, (item, env) in enumerate(zip(chunk, envs)):
+            try:
+                obs, info = env.reset(seed=item.seed)
+                self.agent.reset(slot, spec_of(env), env, item.seed)
+            except Exception:  # noqa: BLE001
+                yield ("failed", (item, traceback.format_exc(limit=4)))
+                continue
+            frames = [obs["rgb"]] if item.episode < self.config.video_episodes else None
+            active[slot] = dict(item=item, env=env, obs=obs, info=info, ret=0.0, length=0, invalid=0,
+                                start=time.perf_counter(), frames=frames)
+        while active:
+            slots = list(active)
+            try:
+                actions = self.agent.act([active[s]["obs"] for s in slots], slots)
+            except Exception:  # noqa: BLE001 - the agent failed: every running episode failed
+                message = traceback.format_exc(limit=4)
+                for s in slots:
+                    yield ("failed", (active.pop(s)["item"], message))
+                return
+            for slot, action in zip(slots, actions):
+                state = active[slot]
+                try:
+                    obs, reward, terminated, truncated, info = state["env"].step(action)
+                except Exception:  # noqa: BLE001
+                    yield ("failed", (active.pop(slot)["item"], traceback.format_exc(limit=4)))
+                    continue
+                state.update(obs=obs, info=info)
+                state["ret"] += float(reward)
+                state["length"] += 1
+                state["invalid"] += int(bool(info.get("invalid_action", False)))
+                if state["frames"] is not None:
+                    state["frames"].append(obs["rgb"])
+                if terminated or truncated:
+                    del active[slot]
+                    item: EpisodeItem = state["item"]
+                    success = bool(info.get("success", False))
+                    bench = self.benchmarks.benchmark(item.benchmark)
+                    record = EpisodeRecord(
+                        benchmark=item.benchmark, task=item.task, split=item.split, episode=item.episode,
+                        seed=item.seed, status="ok", success=success, episode_return=state["ret"],
+                        length=state["length"],
+                        normalized_score=normalized_score(bench, item.task, success, state["ret"]),
+                        invalid_actions=state["invalid"], wall_time_s=round(time.perf_counter() - state["start"], 4),
+                        sim_seed=state["env"].unwrapped.sim_seed, instruction=obs["instruction"],
+                        attempts=item.attempts,
+                        video=self._save_video(item, state["frames"]),
+                    )
+                    yield ("record", asdict(record))
+
+    def _save_video(self, item: EpisodeItem, frames: list | None) -> str | None:
+        if frames is None or self.config.video_dir is None:
+            return None
+        import imageio.v2 as imageio
+
+        rel = Path("videos") / item.benchmark / item.task / f"episode{item.episode:04d}.mp4"
+        path = Path(self.config.video_dir) / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.mp4")
+        # macro_block_size=1: frame sizes need not be multiples of 16.
+        imageio.mimwrite(tmp, frames, fps=10, macro_block_size=1)
+        tmp.replace(path)
+        return str(rel)
+
+    def close(self) -> None:
+        for envs in self._envs.values():
+            for env in envs:
+                env.close()
+        self._envs.clear()
+
+
+def _limit_threads() -> None:
+    # On 2 cores, one torch thread per process is several times faster than two.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+
+
+def _worker_main(conn: Connection, config: RunConfig) -> None:
+    _limit_threads()
+    runner = ChunkRunner(config)
+    try:
+        while True:
+            chunk = conn.recv()
+            if chunk is None:
+                break
+            for event in runner.run(chunk):
+                conn.send(event)
+            conn.send(("chunk_done", None))
+    except (EOFError, KeyboardInterrupt):
+        pass
+    finally:
+        runner.close()
+
+
+# -- executors ---------------------------------------------------------------------------------
+OnEvent = Callable[[Event], None]
+
+
+@dataclass
+class _Worker:
+    process: Any
+    conn: Connection
+    chunk: list[EpisodeItem] | None = None
+    reported: set[int] = field(default_factory=set)
+
+
+class LocalExecutor:
+    """Worker processes on this machine (spawned: no simulator/GL state crosses a fork)."""
+
+    def __init__(self, workers: int):
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.workers = workers
+        self._ctx = mp.get_context("spawn")
+
+    def _start(self, config: RunConfig) -> _Worker:
+        parent, child = self._ctx.Pipe()
+        process = self._ctx.Process(target=_worker_main, args=(child, config), daemon=True)
+        process.start()
+        child.close()
+        return _Worker(process, parent)
+
+    def run(self, queue: deque[list[EpisodeItem]], config: RunConfig, on_event: OnEvent) -> None:
+        pool = [self._start(config) for _ in range(min(self.workers, len(queue)))]
+        try:
+            while queue or any(w.chunk is not None for w in pool):
+                for index, worker in enumerate(pool):
+                    if worker.chunk is None and queue:
+                        if not worker.process.is_alive():
+                            worker = pool[index] = self._start(config)
+                        worker.chunk, worker.reported = queue.popleft(), set()
+                        worker.conn.send(worker.chunk)
+                busy = [w for w in pool if w.chunk is not None]
+                ready = wait([w.conn for w in busy] + [w.process.sentinel for w in busy])
+                for worker in busy:
+                    if worker.conn in ready or worker.process.sentinel in ready:
+                        self._drain(worker, on_event)
+                        if worker.chunk is not None and not worker.process.is_alive():
+                            self._drain(worker, on_event)  # events sent just before it died
+                            self._crashed(worker, on_event)
+                            pool[pool.index(worker)] = self._start(config)
+        finally:
+            for worker in pool:
+                try:
+                    worker.conn.send(None)
+                except (BrokenPipeError, OSError):
+                    pass
+            for worker in pool:
+                worker.process.join(timeout=10)
+                if worker.process.is_alive():
+                    worker.process.kill()
+
+    @staticmethod
+    def _drain(worker: _Worker, on_event: OnEvent) -> None:
+        while worker.chunk is not None and worker.conn.poll():
+            try:
+                kind, payload = worker.conn.recv()
+            except (EOFError, OSError):
+                return
+            if kind == "chunk_done":
+                worker.chunk = None
+                continue
+            item_episode = payload["episode"] if kind == "record" else payload[0].episode
+            worker.reported.add(item_episode)
+            on_event((kind, payload))
+
+    @staticmethod
+    def _crashed(worker: _Worker, on_event: OnEvent) -> None:
+        code = worker.process.exitcode
+        for item in worker.chunk or []:
+            if item.episode not in worker.reported:
+                on_event(("failed", (item, f"worker process died (exit code {code}) while running this episode")))
+        worker.chunk = None
+
+
+class RayExecutor:
+    """The same chunks as Ray tasks: a user with a cluster runs the same command across nodes."""
+
+    def __init__(self, workers: int, address: str | None = None):
+        from gea_envs._deps import require
+
+        self.ray = require("ray", "ray", "The Ray executor")
+        self.workers = workers
+        self.address = address
+
+    def run(self, queue: deque[list[EpisodeItem]], config: RunConfig, on_event: OnEvent) -> None:
+        ray = self.ray
+        started_here = not ray.is_initialized()
+        if started_here:
+            ray.init(address=self.address, num_cpus=None if self.address else self.workers,
+                     include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+        remote = ray.remote(num_cpus=1, max_retries=0)(_ray_run_chunk)
+        pending: dict[Any, list[EpisodeItem]] = {}
+        try:
+            while queue or pending:
+                while queue and len(pending) < self.workers:
+                    chunk = queue.popleft()
+                    pending[remote.remote(config, chunk)] = chunk
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for ref in done:
+                    chunk = pending.pop(ref)
+                    try:
+                        events = ray.get(ref)
+                    except Exception as err:  # noqa: BLE001 - the task's worker died
+                        events = [("failed", (item, f"ray task failed: {type(err).__name__}: {err}")) for item in chunk]
+                    for event in events:
+                        on_event(event)
+        finally:
+            if started_here:
+                ray.shutdown()
+
+
+def _ray_run_chunk(config: RunConfig, chunk: list[EpisodeItem]) -> list[Event]:
+    _limit_threads()
+    runner = ChunkRunner(config)
+    try:
+        return list(runner.run(chunk))
+    finally:
+        runner.close()
+
+
+def execute(
+    items: list[EpisodeItem],
+    config: RunConfig,
+    executor: LocalExecutor | RayExecutor,
+    batch_size: int,
+    on_record: Callable[[EpisodeRecord], None],
+) -> None:
+    """Run ``items``; every item ends as exactly one record (``ok``, or ``error`` after a retry)."""
+    queue: deque[list[EpisodeItem]] = deque(make_chunks(items, batch_size))
+
+    def on_event(event: Event) -> None:
+        kind, payload = event
+        if kind == "record":
+            on_record(EpisodeRecord(**payload))
+            return
+        item, message = payload
+        if item.attempts < MAX_ATTEMPTS:
+            queue.append([EpisodeItem(**{**asdict(item), "attempts": item.attempts + 1})])
+            return
+        on_record(EpisodeRecord(
+            benchmark=item.benchmark, task=item.task, split=item.split, episode=item.episode, seed=item.seed,
+            status="error", attempts=item.attempts, error=message.strip()[-2000:],
+        ))
+
+    executor.run(queue, config, on_event)
