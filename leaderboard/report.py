@@ -101,12 +101,39 @@ def to_markdown(table: Table) -> str:
     return "\n".join(lines) + "\n"
 
 
-def to_csv(table: Table) -> str:
+def scores_csv(runs: list[RunScores]) -> str:
+    """Benchmark scores as numbers, one row per (run, benchmark)."""
     buffer = io.StringIO()
     writer = csv.writer(buffer)
-    writer.writerow(table.headers)
-    writer.writerows(table.rows)
+    writer.writerow(["run", "benchmark", "name", "category", "score", "ci_low", "ci_high", "iqm", "iqm_ci_low",
+                     "iqm_ci_high", "tasks", "episodes", "errors", "paper_gea"])
+    for run in runs:
+        for s in run.benchmarks:
+            ci = s.mean_ci or (None, None)
+            iqm_ci = s.iqm_ci or (None, None)
+            writer.writerow([run.label, s.benchmark, s.name, s.category, _num(s.score), _num(ci[0]), _num(ci[1]),
+                             _num(s.iqm), _num(iqm_ci[0]), _num(iqm_ci[1]), len(s.tasks), s.episodes, s.errors,
+                             _num(s.paper)])
     return buffer.getvalue()
+
+
+def tasks_csv(runs: list[RunScores]) -> str:
+    """Per-task scores as numbers, one row per (run, benchmark, task)."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer)
+    writer.writerow(["run", "benchmark", "task", "score", "success_rate", "mean_return", "mean_length", "episodes",
+                     "errors", "invalid_actions", "paper_gea"])
+    for run in runs:
+        for s in run.benchmarks:
+            for t in s.tasks:
+                writer.writerow([run.label, s.benchmark, t.task, _num(t.score), _num(t.success_rate),
+                                 _num(t.mean_return), _num(t.mean_length), t.episodes, t.errors, t.invalid_actions,
+                                 _num(t.paper)])
+    return buffer.getvalue()
+
+
+def _num(value: float | None) -> str:
+    return "" if value is None else f"{value:.4g}" if abs(value) < 1e-3 else f"{value:.4f}".rstrip("0").rstrip(".")
 
 
 def _latex_escape(text: str) -> str:
@@ -209,9 +236,9 @@ def write_report(runs: list[RunScores], out_dir: Path, title: str, meta: str = "
         "html": out_dir / "index.html",
     }
     files["markdown"].write_text(f"# {title}\n\n{meta}\n\n" + "\n".join(to_markdown(t) for t in tables))
-    files["csv"].write_text(to_csv(tables[0]))
-    for key, table in zip(keys, tables[1:]):
-        (out_dir / f"tasks_{key}.csv").write_text(to_csv(table))
+    files["csv"].write_text(scores_csv(runs))
+    files["tasks_csv"] = out_dir / "tasks.csv"
+    files["tasks_csv"].write_text(tasks_csv(runs))
     files["latex"].write_text("\n".join(f"% {t.title}\n" + to_latex(t) for t in tables))
     bar_plot(runs, files["plot"])
     files["html"].write_text(html_page(runs, tables, files["plot"].name, title, meta))

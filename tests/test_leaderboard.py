@@ -1,0 +1,312 @@
+"""The leaderboard evaluator: runs, resume after kill -9, determinism, faults, Ray, reports, errors."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from leaderboard.agents import RandomAgent, UnknownAgentError, make_agent
+from leaderboard.cli import main
+from leaderboard.results import ResultsFileError, read_records
+from leaderboard.runner import episode_seed
+
+TESTS = Path(__file__).parent
+IGNORED = {"wall_time_s", "video"}
+
+
+@pytest.fixture
+def fixture_benchmarks(tmp_path, monkeypatch):
+    from fixture_envs import FIXTURE_YAML
+
+    path = tmp_path / "fixture.yaml"
+    path.write_text(FIXTURE_YAML)
+    marker = tmp_path / "markers"
+    marker.mkdir()
+    monkeypatch.setenv("FIXTURE_MARKER_DIR", str(marker))
+    monkeypatch.setenv("GEA_BENCHMARKS", str(path))
+    yield path
+
+
+def comparable(run_dir: Path) -> list[dict]:
+    records = [
+        {k: v for k, v in json.loads(r.to_json()).items() if k not in IGNORED}
+        for r in read_records(run_dir / "episodes.jsonl")
+    ]
+    return sorted(records, key=lambda r: (r["benchmark"], r["task"], r["episode"]))
+
+
+def run(*args: str) -> int:
+    return main(list(args))
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("smoke") / "expert"
+    assert main(["run", "--agent", "expert", "--suite", "smoke", "--workers", "2", "--out", str(out),
+                 "--no-progress"]) == 0
+    return out
+
+
+# -- the README's main command -----------------------------------------------------------------
+def test_smoke_suite_writes_results_tables_plot_and_html(smoke_run):
+    for name in ("episodes.jsonl", "manifest.json", "results.md", "results.csv", "results.tex", "scores.png",
+                 "index.html", "tasks.csv"):
+        assert (smoke_run / name).is_file(), name
+    assert list((smoke_run / "videos").rglob("*.mp4"))
+
+
+def test_smoke_table_numbers_match_a_direct_count_of_the_jsonl(smoke_run):
+    lines = [json.loads(line) for line in (smoke_run / "episodes.jsonl").read_text().splitlines()]
+    assert len(lines) == 3 * 2 + 3 * 2  # smoke: 3 tasks x 2 episodes per benchmark
+    with (smoke_run / "results.csv").open() as handle:
+        benchmarks = {row["benchmark"]: row for row in csv.DictReader(handle)}
+    with (smoke_run / "tasks.csv").open() as handle:
+        tasks = {(row["benchmark"], row["task"]): row for row in csv.DictReader(handle)}
+    markdown = (smoke_run / "results.md").read_text()
+    for key in ("babyai", "metaworld"):
+        per_task: dict[str, list[bool]] = {}
+        for line in lines:
+            if line["benchmark"] == key:
+                per_task.setdefault(line["task"], []).append(line["success"])
+        expected = 100 * np.mean([np.mean(v) for v in per_task.values()])
+        assert float(benchmarks[key]["score"]) == pytest.approx(expected)
+        assert int(benchmarks[key]["episodes"]) == sum(len(v) for v in per_task.values())
+        assert f"| {benchmarks[key]['name']} | {expected:.1f}" in markdown
+        for task, successes in per_task.items():
+            assert float(tasks[(key, task)]["success_rate"]) == pytest.approx(100 * np.mean(successes))
+
+
+def test_manifest_records_provenance(smoke_run):
+    manifest = json.loads((smoke_run / "manifest.json").read_text())
+    assert manifest["agent"] == "expert" and manifest["seed"] == 0 and manifest["split"] == "test"
+    assert len(manifest["benchmarks_sha256"]) == 64
+    assert "gymnasium" in manifest["packages"] and manifest["command"]
+    assert manifest["episodes"]["babyai"] == {"GoToRedBall": 2, "OpenDoorColor": 2, "PickupLoc": 2}
+
+
+def test_table_rebuilds_the_same_report_from_results(smoke_run, capsys):
+    before = (smoke_run / "results.md").read_text()
+    (smoke_run / "results.md").unlink()
+    assert run("table", str(smoke_run)) == 0
+    assert (smoke_run / "results.md").read_text() == before
+
+
+def test_html_page_renders_in_headless_chromium(smoke_run, tmp_path):
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    assert chromium, "Chromium is needed for this test: make system-deps (Debian package 'chromium')"
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+             "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-dev-shm-usage",
+             f"--user-data-dir={tmp_path / 'profile'}"]
+    page = (smoke_run / "index.html").resolve().as_uri()
+    script = ("<script>window.onload=()=>{const i=document.getElementById('plot');"
+              "document.title='plot:'+i.naturalWidth+'x'+i.naturalHeight}</script>")
+    probe = smoke_run / "probe.html"
+    probe.write_text((smoke_run / "index.html").read_text().replace("</body>", script + "</body>"))
+    dom = subprocess.run([chromium, *flags, "--virtual-time-budget=5000", "--dump-dom", probe.resolve().as_uri()],
+                         capture_output=True, text=True, timeout=120).stdout
+    probe.unlink()
+    assert "<table>" in dom and "BabyAI" in dom and "MetaWorld" in dom
+    width, height = map(int, re.search(r"<title>plot:(\d+)x(\d+)</title>", dom).groups())
+    assert width > 100 and height > 100, "the bar plot did not load"
+    assert dom.count("class=\"video\"") >= 6, "videos of the first episode per task are linked"
+    assert page
+
+
+def test_compare_puts_runs_side_by_side(smoke_run, tmp_path, capsys):
+    random_run = tmp_path / "random"
+    assert run("run", "--agent", "random", "--benchmarks", "babyai", "--tasks", "GoToRedBall", "--episodes", "3",
+               "--out", str(random_run), "--no-progress", "--video-episodes", "0") == 0
+    capsys.readouterr()
+    assert run("compare", str(smoke_run), str(random_run), "--out", str(tmp_path / "cmp")) == 0
+    header = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| Category"))
+    assert "| expert | random |" in header
+    assert (tmp_path / "cmp" / "index.html").is_file()
+
+
+# -- reproducibility ---------------------------------------------------------------------------
+def test_episode_seeds_depend_only_on_run_seed_benchmark_task_and_index():
+    assert episode_seed(0, "babyai", "GoToRedBall", 3) == episode_seed(0, "babyai", "GoToRedBall", 3)
+    seeds = {episode_seed(s, b, t, i) for s in (0, 1) for b in ("a", "b") for t in ("x", "y") for i in range(5)}
+    assert len(seeds) == 40
+
+
+def test_one_and_two_workers_give_identical_episodes(tmp_path):
+    common = ["--agent", "expert", "--benchmarks", "babyai", "--tasks", "GoToRedBall,OpenDoorColor",
+              "--episodes", "3", "--seed", "7", "--no-progress", "--video-episodes", "0"]
+    assert run("run", *common, "--workers", "1", "--out", str(tmp_path / "w1")) == 0
+    assert run("run", *common, "--workers", "2", "--batch-size", "2", "--out", str(tmp_path / "w2")) == 0
+    one, two = comparable(tmp_path / "w1"), comparable(tmp_path / "w2")
+    assert len(one) == 6 and one == two
+
+
+def test_ray_executor_matches_local_executor(tmp_path):
+    pytest.importorskip("ray", reason="the ray extra: pip install -e '.[ray]'")
+    common = ["--agent", "random", "--benchmarks", "babyai", "--tasks", "GoToRedBall", "--episodes", "4",
+              "--no-progress", "--video-episodes", "0", "--workers", "2"]
+    assert run("run", *common, "--out", str(tmp_path / "local")) == 0
+    assert run("run", *common, "--executor", "ray", "--out", str(tmp_path / "ray")) == 0
+    assert comparable(tmp_path / "local") == comparable(tmp_path / "ray")
+
+
+def test_resume_after_sigkill_yields_exactly_the_uninterrupted_episode_set(fixture_benchmarks, tmp_path):
+    args = [sys.executable, "-m", "leaderboard", "run", "--agent", "expert", "--benchmarks", "fixture",
+            "--tasks", "slow", "--episodes", "30", "--video-episodes", "0", "--no-progress"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen([*args, "--out", str(killed)], env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    results = killed / "episodes.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not results.exists() or results.read_text().count("\n") < 5):
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = results.read_text().count("\n")
+    assert 5 <= done < 30, "the run must be killed part-way"
+    with results.open("a") as handle:  # what a write cut by the kill leaves behind
+        handle.write('{"benchmark": "fixture", "task": "sl')
+    assert subprocess.run([*args, "--out", str(killed)], env=env, capture_output=True).returncode == 0
+    assert subprocess.run([*args, "--out", str(tmp_path / "whole")], env=env, capture_output=True).returncode == 0
+    resumed, whole = comparable(killed), comparable(tmp_path / "whole")
+    assert [r["episode"] for r in resumed] == list(range(30))
+    assert resumed == whole
+
+
+def test_rerun_of_a_finished_run_adds_nothing(fixture_benchmarks, tmp_path):
+    args = ["run", "--agent", "expert", "--suite", "tiny", "--out", str(tmp_path / "r"), "--no-progress"]
+    assert run(*args) == 0
+    first = (tmp_path / "r" / "episodes.jsonl").read_text()
+    assert run(*args) == 0
+    assert (tmp_path / "r" / "episodes.jsonl").read_text() == first
+
+
+# -- faults ------------------------------------------------------------------------------------
+def test_crashing_and_raising_envs_are_retried_then_recorded_as_errors(fixture_benchmarks, tmp_path):
+    out = tmp_path / "faults"
+    assert run("run", "--agent", "expert", "--benchmarks", "fixture", "--tasks", "fine,raise,crash,crash-once",
+               "--episodes", "2", "--workers", "2", "--out", str(out), "--no-progress", "--video-episodes", "0") == 0
+    records = {(r.task, r.episode): r for r in read_records(out / "episodes.jsonl")}
+    assert len(records) == 8
+    for task in ("raise", "crash"):
+        for episode in (0, 1):
+            record = records[(task, episode)]
+            assert record.status == "error" and record.attempts == 2
+    assert "fixture env failed on purpose" in records[("raise", 0)].error
+    assert "worker process died (exit code 3)" in records[("crash", 0)].error
+    for episode in (0, 1):
+        assert records[("crash-once", episode)].status == "ok" and records[("crash-once", episode)].attempts == 2
+        assert records[("fine", episode)].status == "ok" and records[("fine", episode)].success
+    table = (out / "results.md").read_text()
+    assert "(4 err)" in table  # errors are shown, and scored as failures
+
+
+# -- agents ------------------------------------------------------------------------------------
+def test_random_agent_is_seeded_per_episode():
+    from gea_envs.domains.babyai import babyai_spec
+
+    spec = babyai_spec("GoToRedBall")
+    a, b = RandomAgent(), RandomAgent()
+    a.reset(0, spec, None, seed=5)
+    b.reset(3, spec, None, seed=5)
+    obs = [{"rgb": None, "instruction": "x"}]
+    assert [a.act(obs, [0])[0] for _ in range(10)] == [b.act(obs, [3])[0] for _ in range(10)]
+
+
+def test_third_party_agent_from_module_path():
+    agent = make_agent("leaderboard.agents:RandomAgent")
+    assert isinstance(agent, RandomAgent)
+
+
+# -- bad input ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("spec", ["", "nonsense", "exprt", "sb3:/no/such/dir", "no.such.module:Factory"])
+def test_unknown_agent_spec_is_a_clear_error(spec):
+    with pytest.raises(UnknownAgentError, match="agent"):
+        make_agent(spec)
+
+
+def test_cli_unknown_agent_fails_before_running(tmp_path, capsys):
+    assert run("run", "--agent", "exprt", "--suite", "smoke", "--out", str(tmp_path / "x")) == 2
+    err = capsys.readouterr().err
+    assert "unknown agent 'exprt'" in err and "expert" in err
+
+
+def test_cli_unknown_benchmark_suggests_a_close_match(tmp_path, capsys):
+    assert run("run", "--agent", "random", "--benchmarks", "babyia", "--out", str(tmp_path / "x")) == 2
+    err = capsys.readouterr().err
+    assert "unknown benchmark 'babyia'" in err and "'babyai'" in err
+
+
+def test_cli_unknown_task_and_split_are_errors(tmp_path, capsys):
+    assert run("run", "--agent", "random", "--benchmarks", "babyai", "--tasks", "GoToMars",
+               "--out", str(tmp_path / "x")) == 2
+    assert "GoToMars" in capsys.readouterr().err
+    assert run("run", "--agent", "random", "--benchmarks", "babyai", "--split", "tset",
+               "--out", str(tmp_path / "x")) == 2
+    assert "unknown split 'tset'" in capsys.readouterr().err
+
+
+def test_cli_negative_episodes_is_rejected(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        run("run", "--agent", "random", "--suite", "smoke", "--episodes", "-1", "--out", str(tmp_path))
+    assert exit_info.value.code == 2
+    assert "must be a positive integer" in capsys.readouterr().err
+
+
+def test_cli_unwritable_output_dir_is_a_clear_error(tmp_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a directory")
+    assert run("run", "--agent", "random", "--suite", "smoke", "--out", str(blocker / "run")) == 2
+    assert "cannot write to output directory" in capsys.readouterr().err
+
+
+def test_cli_resume_with_different_options_is_refused(fixture_benchmarks, tmp_path, capsys):
+    out = str(tmp_path / "r")
+    assert run("run", "--agent", "expert", "--suite", "tiny", "--out", out, "--no-progress") == 0
+    assert run("run", "--agent", "random", "--suite", "tiny", "--out", out, "--no-progress") == 2
+    assert "holds another run" in capsys.readouterr().err
+
+
+def test_malformed_results_file_names_the_line(fixture_benchmarks, tmp_path, capsys):
+    out = tmp_path / "r"
+    assert run("run", "--agent", "expert", "--suite", "tiny", "--out", str(out), "--no-progress") == 0
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    lines.insert(1, "{not json")
+    (out / "episodes.jsonl").write_text("\n".join(lines) + "\n")
+    with pytest.raises(ResultsFileError, match=r"episodes.jsonl:2: malformed"):
+        read_records(out / "episodes.jsonl")
+    assert run("table", str(out)) == 2
+    assert "episodes.jsonl:2: malformed episode record" in capsys.readouterr().err
+
+
+def test_table_of_a_directory_that_is_not_a_run(tmp_path, capsys):
+    assert run("table", str(tmp_path)) == 2
+    assert "not a leaderboard run" in capsys.readouterr().err
+
+
+def test_ls_and_validate(capsys):
+    assert run("ls") == 0
+    out = capsys.readouterr().out
+    assert "babyai" in out and "metaworld" in out and "smoke" in out
+    assert run("ls", "babyai") == 0
+    assert "gea/BabyAI-GoToRedBall-v0" in capsys.readouterr().out
+    assert run("validate") == 0
+    assert ": ok (" in capsys.readouterr().out
+
+
+def test_validate_reports_a_malformed_benchmarks_file(tmp_path, capsys, monkeypatch):
+    bad = tmp_path / "bad.yaml"
+    monkeypatch.setenv("GEA_BENCHMARKS", str(bad))  # restored after the test; the CLI sets it too
+    bad.write_text("version: 1\nbenchmarks:\n  babyai:\n    name: BabyAI\n")
+    assert run("--benchmarks-file", str(bad), "validate") == 2
+    assert "benchmarks.babyai: missing required key" in capsys.readouterr().err
