@@ -22,7 +22,8 @@ Example:
 from __future__ import annotations
 
 import importlib
-from typing import Any, Callable, Protocol, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -104,7 +105,7 @@ class ExpertAgent:
             self._experts[slot] = (env, make_expert(env))
 
     def act(self, observations: Sequence[dict[str, Any]], slots: Sequence[int]) -> list[Action]:
-        return [self._experts[slot][1].act(obs) for obs, slot in zip(observations, slots)]
+        return [self._experts[slot][1].act(obs) for obs, slot in zip(observations, slots, strict=True)]
 
 
 @register_agent("random")

@@ -28,7 +28,6 @@ from leaderboard.results import (
     ResultsFileError,
     ResultsWriter,
     RunManifest,
-    file_sha256,
     git_commit,
     package_versions,
     prepare_out_dir,
@@ -96,7 +95,9 @@ def _split_list(text: str | None) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()] if text else []
 
 
-def select_tasks(args: argparse.Namespace, benchmarks: BenchmarksFile) -> tuple[dict[str, list[str]], str, dict[str, int]]:
+def select_tasks(
+    args: argparse.Namespace, benchmarks: BenchmarksFile
+) -> tuple[dict[str, list[str]], str, dict[str, int]]:
     """(benchmark -> tasks, split, benchmark -> episodes per task) from --suite/--benchmarks/--tasks."""
     if args.suite and args.benchmarks:
         raise UsageError("give either --suite or --benchmarks, not both")
@@ -163,7 +164,9 @@ def command_run(args: argparse.Namespace) -> int:
             agent=args.agent, benchmarks_file=str(benchmarks.path), max_steps=args.max_steps,
             video_dir=str(out) if args.video_episodes else None, video_episodes=args.video_episodes,
         )
-        executor = RayExecutor(args.workers, args.ray_address) if args.executor == "ray" else LocalExecutor(args.workers)
+        executor: LocalExecutor | RayExecutor = (
+            RayExecutor(args.workers, args.ray_address) if args.executor == "ray" else LocalExecutor(args.workers)
+        )
         with tqdm(total=len(todo), unit="ep", desc=f"{args.agent} {split}", disable=args.no_progress,
                   dynamic_ncols=True) as bar:
             def on_record(record):
@@ -189,7 +192,8 @@ def load_run(run_dir: Path, benchmarks: BenchmarksFile | None = None) -> tuple[R
     for record in sorted(records, key=lambda r: (r.benchmark, r.task, r.episode)):
         if record.video:
             videos[(record.benchmark, record.task)].append(str(Path(run_dir.name) / record.video))
-    return manifest, RunScores(manifest.label or manifest.agent, benchmark_scores(records, benchmarks), dict(videos), run_dir)
+    scores = benchmark_scores(records, benchmarks)
+    return manifest, RunScores(manifest.label or manifest.agent, scores, dict(videos), run_dir)
 
 
 def _meta(manifest: RunManifest) -> str:

@@ -78,8 +78,15 @@ def task_scores(records: list[EpisodeRecord], benchmarks: BenchmarksFile) -> dic
     grouped: dict[tuple[str, str], list[EpisodeRecord]] = defaultdict(list)
     for record in records:
         grouped[(record.benchmark, record.task)].append(record)
+    def declared_order(item: tuple[tuple[str, str], list[EpisodeRecord]]) -> tuple[int, int, str, str]:
+        (key, task), _ = item
+        bench = benchmarks.benchmarks.get(key)
+        keys = list(benchmarks.benchmarks)
+        tasks = list(bench.tasks) if bench else []
+        return (keys.index(key) if bench else len(keys), tasks.index(task) if task in tasks else len(tasks), key, task)
+
     scores = {}
-    for (key, task), group in sorted(grouped.items()):
+    for (key, task), group in sorted(grouped.items(), key=declared_order):
         ok = [r for r in group if r.status == "ok"]
         paper = None
         if key in benchmarks.benchmarks and task in benchmarks.benchmarks[key].tasks:

@@ -7,16 +7,16 @@ dropped when the run resumes. ``manifest.json`` records what produced the result
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import platform
 import subprocess
 import sys
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 RESULTS_FILE = "episodes.jsonl"
 MANIFEST_FILE = "manifest.json"
@@ -174,10 +174,6 @@ def package_versions(names: Iterable[str] = TRACKED_PACKAGES) -> dict[str, str]:
         except metadata.PackageNotFoundError:
             continue
     return versions
-
-
-def file_sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def prepare_out_dir(out_dir: Path) -> None:

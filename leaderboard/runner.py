@@ -15,10 +15,11 @@ import os
 import time
 import traceback
 from collections import deque
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from multiprocessing.connection import Connection, wait
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import gymnasium as gym
 
@@ -136,7 +137,7 @@ class ChunkRunner:
         from leaderboard.metrics import normalized_score
 
         active: dict[int, dict[str, Any]] = {}
-        for slot, (item, env) in enumerate(zip(chunk, envs)):
+        for slot, (item, env) in enumerate(zip(chunk, envs, strict=True)):
             try:
                 obs, info = env.reset(seed=item.seed)
                 self.agent.reset(slot, spec_of(env), env, item.seed)
@@ -150,12 +151,14 @@ class ChunkRunner:
             slots = list(active)
             try:
                 actions = self.agent.act([active[s]["obs"] for s in slots], slots)
+                if len(actions) != len(slots):
+                    raise ValueError(f"agent returned {len(actions)} actions for {len(slots)} observations")
             except Exception:  # noqa: BLE001 - the agent failed: every running episode failed
                 message = traceback.format_exc(limit=4)
                 for s in slots:
                     yield ("failed", (active.pop(s)["item"], message))
                 return
-            for slot, action in zip(slots, actions):
+            for slot, action in zip(slots, actions, strict=True):
                 state = active[slot]
                 try:
                     obs, reward, terminated, truncated, info = state["env"].step(action)
@@ -244,6 +247,18 @@ class _Worker:
     conn: Connection
     chunk: list[EpisodeItem] | None = None
     reported: set[int] = field(default_factory=set)
+    last_env_id: str | None = None
+
+
+def take_chunk(queue: deque[list[EpisodeItem]], last_env_id: str | None, running: set[str]) -> list[EpisodeItem]:
+    """The next chunk for a worker: of the task it has envs for, else of a task no other worker
+    is running, else the first. Building a simulator can cost more than an episode."""
+    for wanted in (lambda c: c[0].env_id == last_env_id, lambda c: c[0].env_id not in running):
+        for index, chunk in enumerate(queue):
+            if wanted(chunk):
+                del queue[index]
+                return chunk
+    return queue.popleft()
 
 
 class LocalExecutor:
@@ -270,7 +285,9 @@ class LocalExecutor:
                     if worker.chunk is None and queue:
                         if not worker.process.is_alive():
                             worker = pool[index] = self._start(config)
-                        worker.chunk, worker.reported = queue.popleft(), set()
+                        running = {w.chunk[0].env_id for w in pool if w.chunk is not None}
+                        worker.chunk, worker.reported = take_chunk(queue, worker.last_env_id, running), set()
+                        worker.last_env_id = worker.chunk[0].env_id
                         worker.conn.send(worker.chunk)
                 busy = [w for w in pool if w.chunk is not None]
                 ready = wait([w.conn for w in busy] + [w.process.sentinel for w in busy])
@@ -316,7 +333,9 @@ class LocalExecutor:
 
 
 class RayExecutor:
-    """The same chunks as Ray tasks: a user with a cluster runs the same command across nodes."""
+    """The same chunks on Ray actors (one ``ChunkRunner`` each, so envs are reused as locally):
+    a user with a cluster runs the same command across nodes. A dead actor is replaced and its
+    chunk's episodes fail (and are retried) as with a dead local worker."""
 
     def __init__(self, workers: int, address: str | None = None):
         from gea_envs._deps import require
@@ -331,34 +350,45 @@ class RayExecutor:
         if started_here:
             ray.init(address=self.address, num_cpus=None if self.address else self.workers,
                      include_dashboard=False, log_to_driver=False, logging_level="ERROR")
-        remote = ray.remote(num_cpus=1, max_retries=0)(_ray_run_chunk)
-        pending: dict[Any, list[EpisodeItem]] = {}
+        actor_cls = ray.remote(num_cpus=1, max_restarts=0)(_RayChunkRunner)
+        actors = [actor_cls.remote(config) for _ in range(min(self.workers, len(queue)))]
+        last_env: dict[int, str | None] = {i: None for i in range(len(actors))}
+        pending: dict[Any, tuple[int, list[EpisodeItem]]] = {}
         try:
             while queue or pending:
-                while queue and len(pending) < self.workers:
-                    chunk = queue.popleft()
-                    pending[remote.remote(config, chunk)] = chunk
+                idle = [i for i in range(len(actors)) if i not in {a for a, _ in pending.values()}]
+                for index in idle:
+                    if not queue:
+                        break
+                    running = {c[0].env_id for _, c in pending.values()}
+                    chunk = take_chunk(queue, last_env[index], running)
+                    last_env[index] = chunk[0].env_id
+                    pending[actors[index].run.remote(chunk)] = (index, chunk)
                 done, _ = ray.wait(list(pending), num_returns=1)
                 for ref in done:
-                    chunk = pending.pop(ref)
+                    index, chunk = pending.pop(ref)
                     try:
                         events = ray.get(ref)
-                    except Exception as err:  # noqa: BLE001 - the task's worker died
-                        events = [("failed", (item, f"ray task failed: {type(err).__name__}: {err}")) for item in chunk]
+                    except Exception as err:  # noqa: BLE001 - the actor's process died
+                        events = [("failed", (item, f"ray worker failed: {type(err).__name__}: {err}"))
+                                  for item in chunk]
+                        actors[index], last_env[index] = actor_cls.remote(config), None
                     for event in events:
                         on_event(event)
         finally:
+            for actor in actors:
+                ray.kill(actor)
             if started_here:
                 ray.shutdown()
 
 
-def _ray_run_chunk(config: RunConfig, chunk: list[EpisodeItem]) -> list[Event]:
-    _limit_threads()
-    runner = ChunkRunner(config)
-    try:
-        return list(runner.run(chunk))
-    finally:
-        runner.close()
+class _RayChunkRunner:
+    def __init__(self, config: RunConfig):
+        _limit_threads()
+        self.runner = ChunkRunner(config)
+
+    def run(self, chunk: list[EpisodeItem]) -> list[Event]:
+        return list(self.runner.run(chunk))
 
 
 def execute(

@@ -310,3 +310,53 @@ def test_validate_reports_a_malformed_benchmarks_file(tmp_path, capsys, monkeypa
     bad.write_text("version: 1\nbenchmarks:\n  babyai:\n    name: BabyAI\n")
     assert run("--benchmarks-file", str(bad), "validate") == 2
     assert "benchmarks.babyai: missing required key" in capsys.readouterr().err
+
+
+# -- metrics -----------------------------------------------------------------------------------
+NORMALIZED_YAML = """
+version: 1
+benchmarks:
+  games:
+    name: Games
+    entry_point: fixture_envs:FixtureEnv
+    extra: dev
+    category: Video Games
+    generalisation: levels
+    render_size: 8
+    episodes: 1
+    score: normalized
+    normalizer: {kind}
+    splits: {{test: [0, 10]}}
+    tasks:
+      pong: {{random: -20.0, reference: 20.0}}
+"""
+
+
+@pytest.mark.parametrize("kind, episode_return, expected", [
+    ("minmax", 0.0, 0.5), ("minmax", -30.0, -0.25), ("abs_human", -30.0, 0.25), ("abs_human", 20.0, 1.0),
+])
+def test_normalized_score_follows_the_declared_normalizer(kind, episode_return, expected):
+    from gea_envs.benchmarks import parse_benchmarks
+    from leaderboard.metrics import normalized_score
+
+    bench = parse_benchmarks(NORMALIZED_YAML.format(kind=kind), Path("n.yaml")).benchmark("games")
+    assert normalized_score(bench, "pong", success=False, episode_return=episode_return) == pytest.approx(expected)
+
+
+def test_benchmark_score_is_the_mean_of_task_means_with_rliable_cis():
+    from gea_envs import load_benchmarks
+    from leaderboard.metrics import benchmark_scores
+    from leaderboard.results import EpisodeRecord
+
+    def record(task, episode, success):
+        return EpisodeRecord("babyai", task, "test", episode, seed=episode, status="ok", success=success,
+                             normalized_score=float(success))
+
+    records = [record("GoToRedBall", i, i < 3) for i in range(4)] + [record("Pickup", i, i < 1) for i in range(4)]
+    records.append(EpisodeRecord("babyai", "Pickup", "test", 4, seed=4, status="error", error="boom"))
+    (score,) = benchmark_scores(records, load_benchmarks())
+    assert score.score == pytest.approx((75.0 + 20.0) / 2)
+    assert score.errors == 1 and score.episodes == 9
+    low, high = score.mean_ci
+    assert low <= score.score <= high and low < high
+    assert score.iqm is not None and score.iqm_ci[0] <= score.iqm <= score.iqm_ci[1]
