@@ -3,6 +3,7 @@
 ``import gea_envs`` registers ``gea/<Benchmark>-<Task>-v0`` for every task in benchmarks.yaml.
 """
 
+from gea_envs._deps import MissingDependencyError
 from gea_envs.benchmarks import BenchmarksConfigError, load_benchmarks
 from gea_envs.core import (
     EmbodimentSpec,
@@ -14,7 +15,6 @@ from gea_envs.core import (
     make_expert,
     spec_of,
 )
-from gea_envs._deps import MissingDependencyError
 from gea_envs.registry import (
     benchmark_config,
     env_id,

@@ -106,13 +106,18 @@ class BenchmarksFile:
 
     def benchmark(self, key: str) -> BenchmarkConfig:
         if key not in self.benchmarks:
-            raise KeyError(f"unknown benchmark {key!r}; known: {sorted(self.benchmarks)}.{suggest(key, list(self.benchmarks))}")
+            raise KeyError(
+                f"unknown benchmark {key!r}; known: {sorted(self.benchmarks)}.{suggest(key, list(self.benchmarks))}"
+            )
         return self.benchmarks[key]
 
     def suite(self, name: str) -> SuiteConfig:
         if name not in self.suites:
             raise KeyError(f"unknown suite {name!r}; known: {sorted(self.suites)}.{suggest(name, list(self.suites))}")
         return self.suites[name]
+
+
+ROOT = "<top level>"
 
 
 class _Node:
@@ -129,8 +134,11 @@ class _Node:
         if key not in mapping:
             if required:
                 raise self.fail(f"missing required key {key!r}")
-            return _Node(default, f"{self.path}.{key}", self.file)
-        return _Node(mapping[key], f"{self.path}.{key}", self.file)
+            return _Node(default, self._join(key), self.file)
+        return _Node(mapping[key], self._join(key), self.file)
+
+    def _join(self, key: object) -> str:
+        return f"{self.path}.{key}" if self.path != ROOT else str(key)
 
     def mapping(self) -> dict[str, Any]:
         if not isinstance(self.value, dict):
@@ -138,7 +146,7 @@ class _Node:
         return self.value
 
     def items(self) -> list[tuple[str, _Node]]:
-        return [(str(k), _Node(v, f"{self.path}.{k}", self.file)) for k, v in self.mapping().items()]
+        return [(str(k), _Node(v, self._join(k), self.file)) for k, v in self.mapping().items()]
 
     def only_keys(self, allowed: set[str]) -> None:
         unknown = set(self.mapping()) - allowed
@@ -220,9 +228,11 @@ def _parse_benchmark(key: str, node: _Node) -> BenchmarkConfig:
         p = _Node(item, f"{paper.path}.prior_work[{i}]", node.file)
         p.only_keys({"score", "method", "kind", "source", "comparable"})
         score = p.child("score").number()
+        if score is None:
+            raise p.child("score").fail("expected a number, got None")
         prior.append(
             PriorWork(
-                score=float(score),  # type: ignore[arg-type]
+                score=score,
                 method=p.child("method").string(),
                 kind=p.child("kind").choice(("specialist", "generalist")),
                 source=p.child("source").string(),
@@ -234,7 +244,9 @@ def _parse_benchmark(key: str, node: _Node) -> BenchmarkConfig:
         node.child("normalizer").choice(NORMALIZER_KINDS)
         for name, task in tasks.items():
             if task.random_score is None or task.reference_score is None:
-                raise node.child("tasks").child(name).fail("a normalized benchmark needs 'random' and 'reference' per task")
+                raise node.child("tasks").child(name).fail(
+                    "a normalized benchmark needs 'random' and 'reference' per task"
+                )
     num_tasks = paper.child("num_tasks", False).value
     return BenchmarkConfig(
         key=key,
@@ -266,7 +278,7 @@ def _parse_suite(name: str, node: _Node, benchmarks: dict[str, BenchmarkConfig])
             raise task_list.fail(f"unknown benchmark {key!r}.{suggest(key, list(benchmarks))}")
         bench = benchmarks[key]
         if split not in bench.splits:
-            raise node.child("split").fail(f"benchmark {key!r} has no split {split!r}")
+            raise node.child("split", False).fail(f"benchmark {key!r} has no split {split!r}")
         if task_list.value == "all":
             tasks[key] = tuple(bench.tasks)
             continue
@@ -291,7 +303,7 @@ def parse_benchmarks(text: str, path: Path) -> BenchmarksFile:
         data = yaml.safe_load(text)
     except yaml.YAMLError as err:
         raise BenchmarksConfigError(f"{path}: not valid YAML: {err}") from err
-    root = _Node(data, "<root>", path)
+    root = _Node(data, ROOT, path)
     root.only_keys({"version", "benchmarks", "suites"})
     if root.child("version").value != 1:
         raise root.child("version").fail(f"unsupported version {root.child('version').value!r}; expected 1")
@@ -299,13 +311,17 @@ def parse_benchmarks(text: str, path: Path) -> BenchmarksFile:
     seen: dict[str, str] = {}
     for key, bench in benchmarks.items():
         if bench.name in seen:
-            raise root.child("benchmarks").child(key).fail(f"name {bench.name!r} is already used by {seen[bench.name]!r}")
+            raise root.child("benchmarks").child(key).fail(
+                f"name {bench.name!r} is already used by {seen[bench.name]!r}"
+            )
         seen[bench.name] = key
     suites = {
         name: _parse_suite(name, node, benchmarks)
         for name, node in root.child("suites", False, {}).items()
     } if root.child("suites", False).value else {}
-    return BenchmarksFile(path=path, sha256=hashlib.sha256(text.encode()).hexdigest(), benchmarks=benchmarks, suites=suites)
+    return BenchmarksFile(
+        path=path, sha256=hashlib.sha256(text.encode()).hexdigest(), benchmarks=benchmarks, suites=suites
+    )
 
 
 def benchmarks_path() -> Path:

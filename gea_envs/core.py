@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import string
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal, Protocol, Sequence, SupportsFloat
+from typing import Any, Literal, Protocol, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -283,6 +284,11 @@ class GEAEnv(gym.Env[dict[str, Any], Action], ABC):
     def _render_sim(self) -> np.ndarray:
         """The current frame as uint8 ``render_size + (3,)``."""
 
+    def _noop_sim(self) -> bool:
+        """An invalid action under ``invalid_action="noop"``: the simulator stays put, but the step
+        counts. Domains whose time limit lives in the simulator advance it here; return truncated."""
+        return False
+
     def make_expert(self) -> Expert:
         raise ExpertUnavailableError(f"{self.embodiment.benchmark} ships no scripted expert")
 
@@ -309,7 +315,8 @@ class GEAEnv(gym.Env[dict[str, Any], Action], ABC):
             if self.invalid_action == "raise" or self.embodiment.action_type != "text":
                 raise
             obs = {"rgb": self._rgb.copy(), "instruction": self._instruction}
-            return obs, 0.0, False, False, {"success": self._success, "invalid_action": True}
+            truncated = self._noop_sim()
+            return obs, 0.0, False, truncated, {"success": self._success, "invalid_action": True}
         result = self._step_sim(sim_action)
         self._success = bool(result.success)
         info = {**result.info, "success": self._success, "invalid_action": False}

@@ -104,7 +104,8 @@ class ChunkRunner:
         self._envs: dict[str, list[gym.Env]] = {}
 
     def _envs_for(self, env_id: str, split: str, count: int) -> list[gym.Env]:
-        envs = self._envs.pop(env_id, [])
+        key = f"{env_id}@{split}"
+        envs = self._envs.pop(key, [])
         while len(self._envs) >= self.MAX_CACHED_TASKS:
             for env in self._envs.pop(next(iter(self._envs))):
                 env.close()
@@ -115,17 +116,14 @@ class ChunkRunner:
             kwargs["render_size"] = self.config.render_size
         while len(envs) < count:
             envs.append(gym.make(env_id, **kwargs))
-        self._envs[env_id] = envs
-        for env in envs:
-            if env.unwrapped.split != split:  # type: ignore[attr-defined]
-                raise RuntimeError(f"cached env for {env_id} has split {env.unwrapped.split}, need {split}")  # type: ignore[attr-defined]
-        return envs
+        self._envs[key] = envs
+        return envs[:count]  # a smaller chunk (a retry, the last of a task) leaves the rest cached
 
     def run(self, chunk: list[EpisodeItem]) -> Iterator[Event]:
         try:
             envs = self._envs_for(chunk[0].env_id, chunk[0].split, len(chunk))
         except Exception:  # noqa: BLE001 - the env could not be built: every episode failed
-            self._envs.pop(chunk[0].env_id, None)
+            self._envs.pop(f"{chunk[0].env_id}@{chunk[0].split}", None)
             message = traceback.format_exc(limit=4)
             for item in chunk:
                 yield ("failed", (item, message))

@@ -10,7 +10,8 @@ from __future__ import annotations
 import contextlib
 import io
 import math
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -84,6 +85,11 @@ class BabyAIEnv(GEAEnv):
         _, reward, terminated, truncated, _ = self.level.step(self.last_action)
         # minigrid gives a positive reward only when the mission is accomplished.
         return SimStep(float(reward), terminated, truncated, success=bool(terminated and reward > 0))
+
+    def _noop_sim(self) -> bool:
+        # The level's own time limit (no TimeLimit wrapper): an invalid action spends a step of it.
+        self.level.step_count += 1
+        return self.level.step_count >= self.level.max_steps
 
     def _render_sim(self) -> np.ndarray:
         height, width = self.render_size

@@ -13,7 +13,8 @@ import atexit
 import os
 import warnings
 import weakref
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -137,6 +138,11 @@ class MetaWorldEnv(GEAEnv):
         return SimStep(float(reward), terminated=success, truncated=bool(truncated), success=success)
 
     def _render_sim(self) -> np.ndarray:
+        # Each live env owns an EGL context and Gymnasium's renderer only makes it current when it
+        # is created: with several envs in one process, closing one left the others rendering black.
+        viewer = self.sim.mujoco_renderer._viewers.get("rgb_array")
+        if viewer is not None:
+            viewer.make_context_current()
         frame = self.sim.render()[::-1]  # corner cameras come out upside down
         if not self._exit_hook:
             _close_at_exit(self.sim)
@@ -148,7 +154,7 @@ class MetaWorldEnv(GEAEnv):
 
     def close(self) -> None:
         # Free the EGL context now; left to the garbage collector it errors at exit.
-        self.sim.close()
+        close_metaworld_sim(self.sim)
 
 
 def make_metaworld_sim(task: str, height: int, width: int) -> Any:
@@ -169,13 +175,27 @@ def make_metaworld_sim(task: str, height: int, width: int) -> Any:
     return sim
 
 
+def close_metaworld_sim(sim: Any) -> None:
+    """Close a metaworld sim without disturbing the other live sims' rendering.
+
+    Gymnasium's close frees only the EGL context and leaves the ``MjrContext`` to the garbage
+    collector, which then deletes GL buffers by id in whatever context is current (another live
+    env's), blanking that env's frames. So free the GL objects in their own context first.
+    """
+    for viewer in sim.mujoco_renderer._viewers.values():
+        if getattr(getattr(viewer, "opengl_context", None), "_context", None):  # not yet freed
+            viewer.make_context_current()
+            viewer.con.free()
+    sim.close()
+
+
 def _close_at_exit(sim: Any) -> None:
     """Close ``sim`` at exit, before EGL tears down (an EGL context the GC frees then errors).
 
     Registered after the first render, so that it runs before PyOpenGL's own exit handlers.
     """
     ref = weakref.ref(sim)
-    atexit.register(lambda: ref() is not None and ref().close())
+    atexit.register(lambda: ref() is not None and close_metaworld_sim(ref()))
 
 
 class MetaWorldScriptedExpert:

@@ -1,0 +1,146 @@
+"""Registration from benchmarks.yaml, lookup errors, and Gymnasium's env checker on real ids."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import gea_envs
+from gea_envs.benchmarks import DEFAULT_PATH, parse_benchmarks
+from gea_envs.registry import register_benchmarks
+
+# A sample of both domains for the default run; the slow test covers every id.
+CHECK_SAMPLE = [
+    "gea/BabyAI-GoToRedBall-v0",
+    "gea/BabyAI-OpenDoorLoc-v0",
+    "gea/BabyAI-PickupDist-v0",
+    "gea/MetaWorld-reach-v0",
+    "gea/MetaWorld-drawer-open-v0",
+]
+
+
+def run_check_env(env_id: str) -> None:
+    env = gym.make(env_id, split="test", render_mode="rgb_array")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # the checker's warnings are failures here
+            check_env(env.unwrapped)
+    finally:
+        env.close()
+
+
+# -- ids --------------------------------------------------------------------------------------
+def test_every_task_is_registered():
+    ids = gea_envs.list_env_ids()
+    assert len(ids) == 17 + 45 == len(set(ids))
+    assert all(env_id in gym.registry for env_id in ids)
+    assert "gea/BabyAI-GoToRedBall-v0" in ids and "gea/MetaWorld-drawer-open-v0" in ids
+
+
+def test_list_env_ids_per_benchmark():
+    assert len(gea_envs.list_env_ids("babyai")) == 17
+    assert all(i.startswith("gea/MetaWorld-") for i in gea_envs.list_env_ids("metaworld"))
+
+
+def test_list_benchmarks_tasks_and_splits():
+    assert gea_envs.list_benchmarks() == ["babyai", "metaworld"]
+    assert gea_envs.list_tasks("babyai")[:2] == ["GoToRedBallGrey", "GoToRedBall"]
+    assert gea_envs.list_splits("metaworld") == ["train", "test"]
+    assert gea_envs.env_id("metaworld", "reach") == "gea/MetaWorld-reach-v0"
+
+
+def test_registered_kwargs_name_benchmark_and_task():
+    spec = gym.spec("gea/MetaWorld-reach-v0")
+    assert spec.kwargs == {"benchmark": "metaworld", "task": "reach"}
+    assert spec.entry_point == "gea_envs.domains.metaworld:MetaWorldEnv"
+
+
+def test_max_steps_becomes_time_limit():
+    assert gym.spec("gea/MetaWorld-reach-v0").max_episode_steps == 500
+    assert gym.spec("gea/BabyAI-GoToRedBall-v0").max_episode_steps is None
+
+
+def test_register_benchmarks_from_another_file_returns_its_ids():
+    text = DEFAULT_PATH.read_text().replace("name: BabyAI", "name: BabyAIAlt")
+    ids = register_benchmarks(parse_benchmarks(text, Path("alt.yaml")))
+    try:
+        assert "gea/BabyAIAlt-GoToRedBall-v0" in ids
+        assert gym.spec("gea/BabyAIAlt-GoToRedBall-v0").kwargs["task"] == "GoToRedBall"
+    finally:
+        for env_id in ids:
+            if env_id.startswith("gea/BabyAIAlt-"):
+                gym.registry.pop(env_id, None)
+
+
+def test_register_benchmarks_is_idempotent():
+    before = sorted(k for k in gym.registry if k.startswith("gea/"))
+    assert sorted(register_benchmarks()) == sorted(gea_envs.list_env_ids())
+    assert sorted(k for k in gym.registry if k.startswith("gea/")) == before
+
+
+# -- lookup errors ----------------------------------------------------------------------------
+def test_gym_make_typo_id_suggests_the_close_match():
+    with pytest.raises(gym.error.NameNotFound, match="Did you mean: `BabyAI-GoToRedBall`"):
+        gym.make("gea/BabyAI-GoToRedBal-v0")
+
+
+def test_gea_make_typo_id_suggests_the_close_matches():
+    message = r"unknown environment id 'gea/MetaWorld-drawer-opn-v0'\. Did you mean: 'gea/MetaWorld-drawer-open-v0'"
+    with pytest.raises(gym.error.UnregisteredEnv, match=message):
+        gea_envs.make("gea/MetaWorld-drawer-opn-v0")
+
+
+def test_gea_make_builds_a_registered_env():
+    env = gea_envs.make("gea/BabyAI-GoToObj-v0", split="test")
+    try:
+        assert gea_envs.spec_of(env).task == "GoToObj"
+    finally:
+        env.close()
+
+
+def test_unknown_task_suggests_the_close_match():
+    message = r"unknown task 'GoToRedBal' of benchmark 'babyai'\. Did you mean: 'GoToRedBall'"
+    with pytest.raises(KeyError, match=message):
+        gea_envs.env_id("babyai", "GoToRedBal")
+
+
+def test_unknown_task_passed_to_the_env_class_suggests_the_close_match():
+    from gea_envs.domains.metaworld import MetaWorldEnv
+
+    message = r"unknown task 'drawer-opne' of benchmark 'metaworld'\. Did you mean: 'drawer-open'"
+    with pytest.raises(KeyError, match=message):
+        MetaWorldEnv("drawer-opne")
+
+
+def test_unknown_benchmark_suggests_the_close_match():
+    message = r"unknown benchmark 'babya'; known: \['babyai', 'metaworld'\]\. Did you mean: 'babyai'"
+    with pytest.raises(KeyError, match=message):
+        gea_envs.list_tasks("babya")
+
+
+@pytest.mark.parametrize("env_id", ["gea/BabyAI-GoToRedBall-v0", "gea/MetaWorld-reach-v0"])
+def test_unknown_split_lists_the_known_splits(env_id: str):
+    with pytest.raises(ValueError, match=r"unknown split 'validation' for \w+; known splits: \['test', 'train'\]"):
+        gym.make(env_id, split="validation")
+
+
+def test_check_split_names_the_known_splits():
+    message = r"unknown split 'tset' of benchmark 'babyai'; known: \['test', 'train'\]\. Did you mean: 'test'"
+    with pytest.raises(KeyError, match=message):
+        gea_envs.benchmark_config("babyai").check_split("tset")
+
+
+# -- Gymnasium's env checker ------------------------------------------------------------------
+@pytest.mark.parametrize("env_id", CHECK_SAMPLE)
+def test_check_env_passes_on_sample(env_id: str):
+    run_check_env(env_id)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", gea_envs.list_env_ids())
+def test_check_env_passes_on_every_id(env_id: str):
+    run_check_env(env_id)
