@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Debian packages for headless rendering: MuJoCo via EGL on Mesa's llvmpipe (libegl1,
-# libgl1, libgles2), OSMesa as a fallback (libosmesa6), ffmpeg-free video through
-# imageio-ffmpeg's own binary; Chromium opens the leaderboard HTML page in a test. Skipped when not root or without apt-get (install them yourself).
+# Debian packages for headless runs: MuJoCo renders through EGL on Mesa's llvmpipe (libegl1,
+# libgl1, libgles2) or OSMesa (libosmesa6); Chromium opens the leaderboard's HTML page in a
+# test. Videos need no package (imageio-ffmpeg ships its binary). Without root or apt-get this
+# prints what to install and exits 0.
 set -euo pipefail
 PACKAGES=(libegl1 libgl1 libgles2 libosmesa6 libglib2.0-0 chromium)
 if ! command -v apt-get >/dev/null; then
