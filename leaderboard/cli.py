@@ -25,6 +25,7 @@ from leaderboard.metrics import benchmark_scores
 from leaderboard.report import RunScores, write_report
 from leaderboard.results import (
     RESULTS_FILE,
+    EpisodeKey,
     ResultsFileError,
     ResultsWriter,
     RunManifest,
@@ -155,8 +156,7 @@ def command_run(args: argparse.Namespace) -> int:
 
     items = plan_episodes(benchmarks, tasks, split, episodes, args.seed)
     with ResultsWriter(out / RESULTS_FILE) as writer:
-        todo = [i for i in items if (i.benchmark, i.task, i.split, i.episode) not in
-                {(k.benchmark, k.task, k.split, k.episode) for k in writer.done}]
+        todo = [i for i in items if EpisodeKey(i.benchmark, i.task, i.split, i.episode) not in writer.done]
         skipped = len(items) - len(todo)
         if skipped:
             print(f"resuming {out}: {skipped} of {len(items)} episodes already done", file=sys.stderr)
@@ -190,8 +190,8 @@ def load_run(run_dir: Path, benchmarks: BenchmarksFile | None = None) -> tuple[R
     benchmarks = benchmarks or load_benchmarks()
     videos: dict[tuple[str, str], list[str]] = defaultdict(list)
     for record in sorted(records, key=lambda r: (r.benchmark, r.task, r.episode)):
-        if record.video:
-            videos[(record.benchmark, record.task)].append(str(Path(run_dir.name) / record.video))
+        if record.video:  # relative to run_dir
+            videos[(record.benchmark, record.task)].append(record.video)
     scores = benchmark_scores(records, benchmarks)
     return manifest, RunScores(manifest.label or manifest.agent, scores, dict(videos), run_dir)
 
@@ -204,8 +204,6 @@ def _meta(manifest: RunManifest) -> str:
 
 def build_report(run_dir: Path) -> dict[str, Path]:
     manifest, scores = load_run(run_dir)
-    # Inside a run dir, videos are linked relative to the page itself.
-    scores.videos = {k: [str(Path(*Path(p).parts[1:])) for p in v] for k, v in (scores.videos or {}).items()}
     return write_report([scores], run_dir, f"GEA Suite leaderboard: {scores.label}", _meta(manifest))
 
 
@@ -226,7 +224,7 @@ def command_compare(args: argparse.Namespace) -> int:
     if args.out:
         prepare_out_dir(args.out)
         for run in scores:  # link videos relative to the comparison page
-            run.videos = {k: [os.path.relpath(run.root.parent / p, args.out) for p in v]
+            run.videos = {k: [os.path.relpath(run.root / p, args.out) for p in v]
                           for k, v in (run.videos or {}).items()}
         files = write_report(scores, args.out, "GEA Suite leaderboard: comparison", meta)
         print(files["markdown"].read_text())
