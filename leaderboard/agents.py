@@ -13,7 +13,8 @@ Agents are named by a spec string:
 - ``random``: uniform over the text vocabulary, or uniform in the action box
 - ``module.path:Factory``: a third-party agent; ``Factory()`` (or ``Factory(arg)`` for
   ``module.path:Factory=arg``) returns an object with ``reset`` and ``act``
-- schemes registered with :func:`register_agent` (``sb3:PATH``, ``gea:PATH`` when they land)
+- ``sb3:DIR``: a Stable-Baselines3 policy trained by ``gea-baselines train`` into ``DIR``
+- schemes registered with :func:`register_agent` (``gea:PATH`` when it lands)
 
 Example:
     >>> agent = make_agent("random")
@@ -45,6 +46,9 @@ class Agent(Protocol):
 
 AgentFactory = Callable[[str | None], Agent]
 _REGISTRY: dict[str, AgentFactory] = {}
+# Schemes whose agents live in other packages, imported only when named (their dependencies,
+# e.g. torch and stable-baselines3, are optional extras).
+_LAZY: dict[str, str] = {"sb3": "gea_agent.baselines.agent:SB3Agent"}
 
 
 def register_agent(name: str) -> Callable[[AgentFactory], AgentFactory]:
@@ -58,7 +62,7 @@ def register_agent(name: str) -> Callable[[AgentFactory], AgentFactory]:
 
 
 def known_agents() -> list[str]:
-    return sorted(_REGISTRY)
+    return sorted(set(_REGISTRY) | set(_LAZY))
 
 
 def make_agent(spec: str) -> Agent:
@@ -66,8 +70,14 @@ def make_agent(spec: str) -> Agent:
     if not isinstance(spec, str) or not spec.strip():
         raise UnknownAgentError(f"empty agent spec; known agents: {known_agents()} or module.path:Factory")
     name, _, arg = spec.strip().partition(":")
+    if name in _LAZY and name not in _REGISTRY:
+        module_name, _, attr = _LAZY[name].partition(":")
+        _REGISTRY[name] = getattr(importlib.import_module(module_name), attr)
     if name in _REGISTRY:
-        return _REGISTRY[name](arg or None)
+        try:
+            return _REGISTRY[name](arg or None)
+        except (ValueError, OSError) as err:
+            raise UnknownAgentError(f"agent {spec!r} cannot be built: {err}") from err
     if "." in name and arg:
         return _import_agent(name, arg)
     raise UnknownAgentError(

@@ -191,8 +191,7 @@ def bar_plot(runs: list[RunScores], path: Path) -> None:
     ax.set_ylabel("score (%)")
     ax.set_ylim(0, 105)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
 
 

@@ -1,0 +1,1 @@
+"""Stable-Baselines3 baselines on the common interface: adapters, zoo-style training, leaderboard agent."""

@@ -1,0 +1,70 @@
+"""``--agent sb3:DIR``: a trained SB3 specialist acting through the leaderboard's agent protocol.
+
+Observations are converted exactly as in training (:mod:`gea_agent.baselines.adapters`): the
+frame is resized to the policy's ``render_size`` when the leaderboard renders at another size,
+frames are stacked per slot when the policy was trained with ``frame_stack``, and actions go
+back to text. The policy acts deterministically.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import deque
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from gea_agent.baselines.adapters import ObservationConfig, action_to_env
+from gea_agent.baselines.train import CHECKPOINT_FILE, CONFIG_FILE, MODEL_FILE, TrainConfig, algo_class
+from gea_envs import EmbodimentSpec
+from gea_envs.core import Action, resize_rgb
+
+
+class SB3Agent:
+    def __init__(self, path: str | None):
+        if not path:
+            raise ValueError("the sb3 agent needs a training directory: --agent sb3:DIR")
+        root = Path(path)
+        config_path = root / CONFIG_FILE
+        model_path = root / MODEL_FILE if (root / MODEL_FILE).exists() else root / CHECKPOINT_FILE
+        if not config_path.is_file() or not model_path.is_file():
+            raise ValueError(f"{root} is not an SB3 training directory (needs {CONFIG_FILE} and {MODEL_FILE})")
+        self.config = TrainConfig(**json.loads(config_path.read_text()))
+        self.observation = ObservationConfig(**self.config.observation)
+        self.model = algo_class(self.config.algo).load(model_path, device="cpu")
+        self.size = (self.config.render_size, self.config.render_size)
+        self._slots: dict[int, tuple[EmbodimentSpec, deque[Any] | None]] = {}
+
+    def reset(self, slot: int, spec: EmbodimentSpec, env: gym.Env, seed: int) -> None:
+        config = self.config
+        if spec.benchmark != config.benchmark or spec.task not in config.tasks:
+            raise ValueError(f"this SB3 policy was trained on {config.benchmark}/{config.tasks}, "
+                             f"not {spec.benchmark}/{spec.task}")
+        if spec.action_type != config.action_type or list(spec.text_actions) != config.text_actions:
+            raise ValueError(f"action space of {spec.benchmark}/{spec.task} differs from the policy's")
+        stack = deque(maxlen=config.frame_stack) if config.frame_stack > 1 else None
+        self._slots[slot] = (spec, stack)
+
+    def act(self, observations: Sequence[dict[str, Any]], slots: Sequence[int]) -> list[Action]:
+        batch = [self._convert(obs, slot) for obs, slot in zip(observations, slots, strict=True)]
+        if isinstance(batch[0], dict):
+            stacked: Any = {k: np.stack([b[k] for b in batch]) for k in batch[0]}
+        else:
+            stacked = np.stack(batch)
+        actions, _ = self.model.predict(stacked, deterministic=True)
+        return [action_to_env(a, self._slots[s][0]) for a, s in zip(actions, slots, strict=True)]
+
+    def _convert(self, obs: dict[str, Any], slot: int) -> Any:
+        obs = {**obs, "rgb": resize_rgb(obs["rgb"], self.size)}
+        converted = self.observation.convert(obs)
+        stack = self._slots[slot][1]
+        if stack is None:
+            return converted
+        # VecFrameStack's layout: zeros first, newest frame last, along the channel axis.
+        if not stack:
+            stack.extend(np.zeros_like(converted) for _ in range(stack.maxlen or 0))
+        stack.append(converted)
+        return np.concatenate(list(stack), axis=-1)

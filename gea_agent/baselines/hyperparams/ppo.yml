@@ -1,0 +1,29 @@
+# PPO hyperparameters per benchmark, in the spirit of rl-baselines3-zoo.
+# `default` applies to every task of the benchmark; a task name overrides it.
+# Keys consumed by gea-baselines (the rest go to stable_baselines3.PPO):
+#   n_envs, n_timesteps, policy (default: CnnPolicy, or MultiInputPolicy with instructions),
+#   frame_stack, render_size (the image size the policy sees; the env renders at it).
+babyai:
+  default:
+    n_envs: 8
+    n_timesteps: 200000
+    render_size: 56         # 7 px a tile on the 8x8 single-room levels
+    n_steps: 128
+    batch_size: 256
+    n_epochs: 4
+    learning_rate: 0.00025
+    gamma: 0.99
+    gae_lambda: 0.95
+    ent_coef: 0.01
+    clip_range: 0.2
+metaworld:
+  default:
+    n_envs: 4
+    n_timesteps: 1000000
+    render_size: 64
+    n_steps: 256
+    batch_size: 256
+    n_epochs: 10
+    learning_rate: 0.0003
+    gamma: 0.99
+    ent_coef: 0.0

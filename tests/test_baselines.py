@@ -1,0 +1,191 @@
+"""SB3 baselines: adapters, training through the adapter, resume, and evaluation via the leaderboard."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3", reason="the baselines extra: pip install -e '.[baselines]'")
+
+import gea_envs  # noqa: E402
+from gea_agent.baselines.adapters import (  # noqa: E402
+    DiscreteTextActionWrapper,
+    ObservationConfig,
+    adapt_env,
+    encode_instruction,
+)
+from gea_agent.baselines.train import main as baselines  # noqa: E402
+from leaderboard.agents import UnknownAgentError, make_agent  # noqa: E402
+from leaderboard.cli import main as leaderboard  # noqa: E402
+from leaderboard.results import read_records  # noqa: E402
+
+FAST = ["--n-envs", "2", "--render-size", "40", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sb3") / "ppo-GoToRedBall"
+    assert baselines(["train", "--benchmark", "babyai", "--task", "GoToRedBall", "--algo", "ppo",
+                      "--timesteps", "256", "--out", str(out), *FAST]) == 0
+    return out
+
+
+def test_instruction_encoding_is_a_stable_bag_of_words():
+    a = encode_instruction("go to the red ball")
+    assert a.dtype == np.float32 and a.shape == (64,) and a.sum() == 5
+    np.testing.assert_array_equal(a, encode_instruction("Ball red the to GO!"))
+    assert not np.array_equal(a, encode_instruction("go to the blue ball"))
+
+
+def test_text_actions_become_discrete_and_back():
+    env = DiscreteTextActionWrapper(gym.make("gea/BabyAI-GoToRedBall-v0"))
+    assert env.action_space == gym.spaces.Discrete(7)
+    assert env.action(2) == "move forward"
+    env.close()
+
+
+@pytest.mark.parametrize("with_instruction", [False, True])
+def test_adapted_env_passes_sb3s_env_checker(with_instruction):
+    from stable_baselines3.common.env_checker import check_env
+
+    env = adapt_env(gym.make("gea/BabyAI-GoToRedBall-v0", render_size=40),
+                    ObservationConfig(with_instruction=with_instruction))
+    check_env(env, warn=False)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    env.close()
+
+
+def test_ppo_trains_saves_and_runs_in_the_leaderboard(ppo_run, tmp_path):
+    config = json.loads((ppo_run / "config.json").read_text())
+    assert config["algo"] == "ppo" and config["policy"] == "CnnPolicy" and config["render_size"] == 40
+    assert (ppo_run / "model.zip").is_file()
+    assert list((ppo_run / "logs").rglob("progress.csv"))
+    out = tmp_path / "eval"
+    # The leaderboard renders at the benchmark's size (128); the agent resizes to the policy's 40.
+    assert leaderboard(["run", "--agent", f"sb3:{ppo_run}", "--benchmarks", "babyai", "--tasks", "GoToRedBall",
+                        "--episodes", "2", "--out", str(out), "--no-progress", "--video-episodes", "0"]) == 0
+    records = read_records(out / "episodes.jsonl")
+    assert len(records) == 2 and all(r.status == "ok" and r.length > 0 for r in records)
+
+
+def test_sb3_agent_is_deterministic_and_text_valued(ppo_run):
+    agent = make_agent(f"sb3:{ppo_run}")
+    env = gym.make("gea/BabyAI-GoToRedBall-v0", split="test")
+    obs, _ = env.reset(seed=3)
+    agent.reset(0, gea_envs.spec_of(env), env, seed=3)
+    agent.reset(1, gea_envs.spec_of(env), env, seed=3)
+    first, second = agent.act([obs, obs], [0, 1])
+    assert first == second and first in gea_envs.spec_of(env).text_actions
+    env.close()
+
+
+def test_sb3_agent_refuses_a_task_it_was_not_trained_on(ppo_run):
+    agent = make_agent(f"sb3:{ppo_run}")
+    env = gym.make("gea/BabyAI-Pickup-v0")
+    with pytest.raises(ValueError, match="trained on babyai"):
+        agent.reset(0, gea_envs.spec_of(env), env, seed=0)
+    env.close()
+
+
+def test_sb3_agent_spec_without_a_training_dir_is_a_clear_error(tmp_path):
+    with pytest.raises(UnknownAgentError, match="not an SB3 training directory"):
+        make_agent(f"sb3:{tmp_path}")
+
+
+def test_multi_task_policy_sees_the_instruction(tmp_path):
+    out = tmp_path / "multi"
+    assert baselines(["train", "--benchmark", "babyai", "--task", "GoToRedBall", "--task", "GoToObj",
+                      "--timesteps", "128", "--out", str(out), *FAST]) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["policy"] == "MultiInputPolicy" and config["observation"]["with_instruction"]
+    agent = make_agent(f"sb3:{out}")
+    env = gym.make("gea/BabyAI-GoToObj-v0")
+    obs, _ = env.reset(seed=0)
+    agent.reset(0, gea_envs.spec_of(env), env, seed=0)
+    assert agent.act([obs], [0])[0] in gea_envs.spec_of(env).text_actions
+    env.close()
+
+
+def test_dqn_trains_on_text_actions(tmp_path):
+    out = tmp_path / "dqn"
+    assert baselines(["train", "--benchmark", "babyai", "--task", "GoToRedBall", "--algo", "dqn",
+                      "--timesteps", "200", "--render-size", "40", "--no-progress", "--out", str(out)]) == 0
+    assert (out / "model.zip").is_file() and (out / "replay.pkl").is_file()
+
+
+def test_a_longer_budget_resumes_from_the_checkpoint(ppo_run, tmp_path, capsys):
+    from stable_baselines3 import PPO
+
+    out = tmp_path / "resume"
+    common = ["train", "--benchmark", "babyai", "--task", "GoToRedBall", "--out", str(out), *FAST]
+    # One PPO rollout is n_steps (128) x n_envs (2) = 256 steps.
+    assert baselines([*common, "--timesteps", "256"]) == 0
+    assert baselines([*common, "--timesteps", "512"]) == 0
+    assert "resuming" in capsys.readouterr().err
+    assert PPO.load(out / "model.zip").num_timesteps == 512
+    assert sorted(p.name for p in (out / "logs").iterdir()) == ["from_step_000000000", "from_step_000000256"]
+
+
+def test_training_killed_part_way_resumes_from_its_last_checkpoint(tmp_path):
+    from stable_baselines3 import PPO
+
+    out = tmp_path / "killed"
+    base = [sys.executable, "-m", "gea_agent.baselines.train", "train", "--benchmark", "babyai", "--task",
+            "GoToRedBall", "--checkpoint-every", "128", "--out", str(out), *FAST]
+    proc = subprocess.Popen([*base, "--timesteps", "100000"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / "checkpoint.zip").exists():
+        time.sleep(0.2)
+    time.sleep(1.0)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert (out / "checkpoint.zip").exists() and not (out / "model.zip").exists()
+    steps_at_kill = PPO.load(out / "checkpoint.zip").num_timesteps
+    assert steps_at_kill >= 128
+    target = steps_at_kill + 256
+    resumed = subprocess.run([*base, "--timesteps", str(target)], capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"resuming {out} at step {steps_at_kill}" in resumed.stderr
+    assert PPO.load(out / "model.zip").num_timesteps >= target
+
+
+def test_changed_options_on_an_existing_run_are_refused(ppo_run, capsys):
+    assert baselines(["train", "--benchmark", "babyai", "--task", "GoToRedBall", "--algo", "ppo", "--seed", "9",
+                      "--timesteps", "256", "--out", str(ppo_run), *FAST]) == 2
+    assert "holds a different training run" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--benchmark", "babyai", "--task", "GoToRedBall", "--algo", "sac"], "SAC needs continuous actions"),
+    (["--benchmark", "metaworld", "--task", "reach", "--algo", "dqn"], "DQN needs discrete actions"),
+    (["--benchmark", "babyia", "--task", "GoToRedBall"], "unknown benchmark 'babyia'"),
+    (["--benchmark", "babyai", "--task", "GoToMars"], "unknown task 'GoToMars'"),
+    (["--benchmark", "babyai", "--task", "GoToRedBall", "--timesteps", "0"], "--timesteps must be positive"),
+])
+def test_bad_training_requests_are_clear_errors(argv, message, tmp_path, capsys):
+    assert baselines(["train", *argv, "--out", str(tmp_path / "x"), "--no-progress"]) == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_sac_trains_on_meta_world_pixels(tmp_path):
+    out = tmp_path / "sac"
+    assert baselines(["train", "--benchmark", "metaworld", "--task", "reach", "--algo", "sac", "--timesteps", "300",
+                      "--render-size", "48", "--no-progress", "--out", str(out)]) == 0
+    agent = make_agent(f"sb3:{out}")
+    env = gym.make("gea/MetaWorld-reach-v0")
+    obs, _ = env.reset(seed=0)
+    agent.reset(0, gea_envs.spec_of(env), env, seed=0)
+    action = agent.act([obs], [0])[0]
+    assert action.shape == (4,) and np.all(np.abs(action) <= 1)
+    env.close()
