@@ -189,3 +189,25 @@ def test_sac_trains_on_meta_world_pixels(tmp_path):
     action = agent.act([obs], [0])[0]
     assert action.shape == (4,) and np.all(np.abs(action) <= 1)
     env.close()
+
+
+def test_policy_kwargs_name_a_feature_extractor():
+    from gea_agent.baselines.networks import PatchCNN, resolve_policy_kwargs
+
+    kwargs = resolve_policy_kwargs({"features_extractor": "patch_cnn", "features_extractor_kwargs": {"patch": 7},
+                                    "net_arch": [64]})
+    assert kwargs == {"features_extractor_class": PatchCNN, "features_extractor_kwargs": {"patch": 7},
+                      "net_arch": [64]}
+    with pytest.raises(ValueError, match="unknown features_extractor 'resnet'"):
+        resolve_policy_kwargs({"features_extractor": "resnet"})
+
+
+def test_patch_cnn_embeds_one_grid_cell_per_patch():
+    import torch
+
+    from gea_agent.baselines.networks import PatchCNN
+
+    space = gym.spaces.Box(0, 255, shape=(3, 56, 56), dtype=np.uint8)
+    net = PatchCNN(space, features_dim=32, patch=7)
+    assert net.cnn[0](torch.zeros(1, 3, 56, 56)).shape[-2:] == (8, 8)
+    assert net(torch.zeros(2, 3, 56, 56)).shape == (2, 32)

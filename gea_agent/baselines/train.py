@@ -209,7 +209,15 @@ def train(config: TrainConfig, out: Path, checkpoint_every: int, progress: bool 
             model.load_replay_buffer(out / REPLAY_FILE)
         print(f"resuming {out} at step {model.num_timesteps}", file=sys.stderr)
     else:
-        model = algo(config.policy, venv, seed=config.seed, device="cpu", verbose=0, **config.algo_kwargs)
+        from gea_agent.baselines.networks import resolve_policy_kwargs
+
+        kwargs = dict(config.algo_kwargs)
+        if "policy_kwargs" in kwargs:
+            try:
+                kwargs["policy_kwargs"] = resolve_policy_kwargs(kwargs["policy_kwargs"])
+            except ValueError as err:
+                raise BaselineConfigError(str(err)) from err
+        model = algo(config.policy, venv, seed=config.seed, device="cpu", verbose=0, **kwargs)
     done = model.num_timesteps
     remaining = config.timesteps - done
     if remaining > 0:
