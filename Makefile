@@ -15,6 +15,8 @@ venv:
 	test -x $(PY) || python3.11 -m venv $(VENV) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e ".[$(EXTRAS)]"
+	# Procgen (see pyproject's procgen extra): the packages whose declared pins conflict.
+	$(PY) -m pip install -q --no-deps procgen2==0.10.7 gym3==0.3.3
 
 test:
 	MUJOCO_GL=egl SDL_VIDEODRIVER=dummy $(PY) -m pytest -q

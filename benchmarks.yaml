@@ -114,6 +114,153 @@ benchmarks:
       window-open: {paper: 100.0}
       window-close: {paper: 100.0}
 
+  procgen:
+    name: Procgen
+    entry_point: gea_envs.domains.procgen:ProcgenEnv
+    extra: procgen
+    category: Video Games
+    generalisation: background (unseen levels)
+    render_size: 64           # Procgen's native 64x64 frame
+    episodes: 50              # paper: 50 per game, "easy" mode (Mediratta et al. 2023 setting)
+    # No max_steps: each game's own time limit (1000 steps; maze 500), invalid actions included.
+    splits:
+      train: [0, 200]                   # the standard 200 training levels (Cobbe et al. 2020)
+      test: [200, 2147483647]           # every other level of the distribution
+    score: normalized
+    normalizer: minmax        # (return - R_min) / (R_max - R_min)
+    normalizer_source: "Cobbe et al. 2020, Leveraging Procedural Generation to Benchmark Reinforcement Learning, Appendix: easy-mode R_min (random) and R_max (reference)"
+    paper:
+      gea: 44.0
+      num_tasks: "16"
+      prior_work:
+        - {score: 25.0, method: BC, kind: specialist, source: "Mediratta et al. 2023, The Generalization Gap in Offline RL, Figure 2 (BC, test levels)"}
+    tasks:   # paper: the Procgen breakdown table (it lists 15 games; starpilot has no number)
+      bigfish: {paper: 43.1, random: 1.0, reference: 40.0}
+      bossfight: {paper: 54.2, random: 0.5, reference: 13.0}
+      caveflyer: {paper: 27.7, random: 3.5, reference: 12.0}
+      chaser: {paper: 54.0, random: 0.5, reference: 13.0}
+      climber: {paper: 46.2, random: 2.0, reference: 12.6}
+      coinrun: {paper: 66.0, random: 5.0, reference: 10.0}
+      dodgeball: {paper: 3.4, random: 1.5, reference: 19.0}
+      fruitbot: {paper: 84.8, random: -1.5, reference: 32.4}
+      heist: {paper: 32.0, random: 3.5, reference: 10.0}
+      jumper: {paper: 50.0, random: 3.0, reference: 10.0}
+      leaper: {paper: 26.0, random: 3.0, reference: 10.0}
+      maze: {paper: 58.0, random: 5.0, reference: 10.0}
+      miner: {paper: 27.0, random: 1.5, reference: 13.0}
+      ninja: {paper: 62.0, random: 3.5, reference: 10.0}
+      plunder: {paper: 4.5, random: 4.5, reference: 30.0}
+      starpilot: {random: 2.5, reference: 64.0}
+
+  atari:
+    name: Atari
+    entry_point: gea_envs.domains.atari:AtariEnv
+    extra: atari
+    category: Video Games
+    generalisation: none (in distribution)
+    render_size: 84           # the DQN / Dopamine frame size (here RGB)
+    episodes: 10              # paper: 10 rollouts per game
+    max_steps: 27000          # agent steps = 108,000 frames (Dopamine's max_steps_per_episode)
+    splits:                   # ALE seeds (sticky-action randomness only): there is no zero-shot split
+      train: [0, 1073741824]
+      test: [1073741824, 2147483648]
+    score: normalized
+    normalizer: abs_human     # |return - random| / (human - random), the paper's (MGDT's, Gato's) protocol
+    normalizer_source: "random and human scores of Mnih et al. 2015 (Nature) as tabulated by Badia et al. 2020 (Agent57) and DQN Zoo's atari_data.py, the table MGDT (Lee et al. 2022) uses"
+    paper:
+      gea: 32.7
+      num_tasks: "44"
+      prior_work:
+        - {score: 31.0, method: Gato, kind: generalist, source: "Reed et al. 2022, TMLR, Table 8 (30.9)"}
+        - {score: 85.0, method: MGDT (offline RL), kind: specialist, source: "Lee et al. 2022, Multi-Game Decision Transformers"}
+    tasks:   # paper: the Atari breakdown table; random / reference = random / human scores
+      Alien: {paper: 6.1, random: 227.8, reference: 7127.7}
+      Amidar: {paper: 0.0, random: 5.8, reference: 1719.5}
+      Assault: {paper: 86.5, random: 222.4, reference: 742.0}
+      Asterix: {paper: 2.3, random: 210.0, reference: 8503.3}
+      Atlantis: {paper: 0.0, random: 12850.0, reference: 29028.1}
+      BankHeist: {paper: 8.9, random: 14.2, reference: 753.1}
+      BattleZone: {paper: 39.2, random: 2360.0, reference: 37187.5}
+      BeamRider: {paper: 3.1, random: 363.9, reference: 16926.5}
+      Boxing: {paper: 0.0, random: 0.1, reference: 12.1}
+      Breakout: {paper: 0.0, random: 1.7, reference: 30.5}
+      Centipede: {paper: 50.0, random: 2090.9, reference: 12017.0}
+      ChopperCommand: {paper: 30.2, random: 811.0, reference: 7387.8}
+      CrazyClimber: {paper: 0.0, random: 10780.5, reference: 35829.4}
+      DemonAttack: {paper: 20.8, random: 152.1, reference: 1971.0}
+      DoubleDunk: {paper: 300.0, random: -18.6, reference: -16.4}
+      Enduro: {paper: 0.0, random: 0.0, reference: 860.5}
+      FishingDerby: {paper: 0.0, random: -91.7, reference: -38.7}
+      Freeway: {paper: 81.1, random: 0.0, reference: 29.6}
+      Frostbite: {paper: 2.7, random: 65.2, reference: 4334.7}
+      Gopher: {paper: 0.0, random: 257.6, reference: 2412.5}
+      Gravitar: {paper: 0.0, random: 173.0, reference: 3351.4}
+      Hero: {paper: 0.0, random: 1027.0, reference: 30826.4}
+      IceHockey: {paper: 0.0, random: -11.2, reference: 0.9}
+      Jamesbond: {paper: 0.0, random: 29.0, reference: 302.8}
+      Kangaroo: {paper: 38.5, random: 52.0, reference: 3035.0}
+      Krull: {paper: 373.0, random: 1598.0, reference: 2665.5}
+      KungFuMaster: {paper: 0.0, random: 258.5, reference: 22736.3}
+      MsPacman: {paper: 27.9, random: 307.3, reference: 6951.6}
+      NameThisGame: {paper: 0.0, random: 2292.3, reference: 8049.0}
+      Phoenix: {paper: 0.0, random: 761.4, reference: 7242.6}
+      Pong: {paper: 0.0, random: -20.7, reference: 14.6}
+      Qbert: {paper: 0.6, random: 163.9, reference: 13455.0}
+      Riverraid: {paper: 0.0, random: 1338.5, reference: 17118.0}
+      RoadRunner: {paper: 33.0, random: 11.5, reference: 7845.0}
+      Robotank: {paper: 307.2, random: 2.2, reference: 11.9}
+      Seaquest: {paper: 0.3, random: 68.4, reference: 42054.7}
+      SpaceInvaders: {paper: 52.7, random: 148.0, reference: 1668.7}
+      StarGunner: {paper: 1.4, random: 664.0, reference: 10250.0}
+      TimePilot: {paper: 0.0, random: 3568.0, reference: 5229.2}
+      UpNDown: {paper: 0.0, random: 533.4, reference: 11693.2}
+      VideoPinball: {paper: 0.0, random: 16256.9, reference: 17667.9}
+      WizardOfWor: {paper: 0.0, random: 563.5, reference: 4756.5}
+      YarsRevenge: {paper: 0.0, random: 3092.9, reference: 54576.9}
+      Zaxxon: {paper: 0.0, random: 32.5, reference: 9173.3}
+
+  highway:
+    name: Highway
+    entry_point: gea_envs.domains.highway:HighwayEnv
+    extra: highway
+    category: Driving
+    generalisation: traffic (unseen scenes)
+    render_size: 128          # top-down view drawn natively at this size
+    episodes: 20
+    # Each task keeps highway-env's own time limit (highway-fast 30, roundabout 11, intersection
+    # 13 policy steps; racetrack 1500, parking 500); merge has none, so cap every task here.
+    max_steps: 1500
+    splits:
+      train: [0, 1073741824]
+      test: [1073741824, 2147483648]
+    tasks:   # not in the paper
+      highway-fast: {}
+      merge: {}
+      roundabout: {}
+      intersection: {}
+      racetrack: {}
+      parking: {}
+
+  dmc:
+    name: DMC
+    entry_point: gea_envs.domains.dmc:DMCEnv
+    extra: dmc
+    category: Continuous Control
+    generalisation: initial states
+    render_size: 84           # the usual pixel-based DMC frame size
+    episodes: 10
+    # No max_steps: the suite's own 1000-step episodes.
+    splits:
+      train: [0, 1073741824]
+      test: [1073741824, 2147483648]
+    tasks:   # not in the paper; success = return >= a per-task threshold (gea_envs/domains/dmc.py)
+      cartpole-swingup: {}
+      reacher-easy: {}
+      finger-spin: {}
+      walker-walk: {}
+      cheetah-run: {}
+      ball_in_cup-catch: {}
+
 suites:
   smoke:
     description: a few tasks of each benchmark, small enough for a few minutes on 2 CPU cores
@@ -128,3 +275,5 @@ suites:
     benchmarks:
       babyai: all
       metaworld: all
+      procgen: all
+      atari: all

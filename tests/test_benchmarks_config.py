@@ -101,7 +101,7 @@ def test_env_id_is_namespaced_benchmark_task():
 
 def test_repo_benchmarks_file_is_valid():
     config = load_benchmarks(DEFAULT_PATH)
-    assert set(config.benchmarks) == {"babyai", "metaworld"}
+    assert {"babyai", "metaworld"} <= set(config.benchmarks)
     assert len(config.benchmark("babyai").tasks) == 17
     assert len(config.benchmark("metaworld").tasks) == 45
     assert config.benchmark("metaworld").max_steps == 500

@@ -36,7 +36,8 @@ def run_check_env(env_id: str) -> None:
 # -- ids --------------------------------------------------------------------------------------
 def test_every_task_is_registered():
     ids = gea_envs.list_env_ids()
-    assert len(ids) == 17 + 45 == len(set(ids))
+    expected = sum(len(gea_envs.list_tasks(b)) for b in gea_envs.list_benchmarks())
+    assert len(ids) == expected == len(set(ids))
     assert all(env_id in gym.registry for env_id in ids)
     assert "gea/BabyAI-GoToRedBall-v0" in ids and "gea/MetaWorld-drawer-open-v0" in ids
 
@@ -47,7 +48,7 @@ def test_list_env_ids_per_benchmark():
 
 
 def test_list_benchmarks_tasks_and_splits():
-    assert gea_envs.list_benchmarks() == ["babyai", "metaworld"]
+    assert gea_envs.list_benchmarks()[:2] == ["babyai", "metaworld"]
     assert gea_envs.list_tasks("babyai")[:2] == ["GoToRedBallGrey", "GoToRedBall"]
     assert gea_envs.list_splits("metaworld") == ["train", "test"]
     assert gea_envs.env_id("metaworld", "reach") == "gea/MetaWorld-reach-v0"
@@ -117,7 +118,7 @@ def test_unknown_task_passed_to_the_env_class_suggests_the_close_match():
 
 
 def test_unknown_benchmark_suggests_the_close_match():
-    message = r"unknown benchmark 'babya'; known: \['babyai', 'metaworld'\]\. Did you mean: 'babyai'"
+    message = r"unknown benchmark 'babya'; known: \[.*'babyai'.*\]\. Did you mean: 'babyai'"
     with pytest.raises(KeyError, match=message):
         gea_envs.list_tasks("babya")
 

@@ -100,6 +100,10 @@ def build_config(args: argparse.Namespace) -> TrainConfig:
     observation = ObservationConfig(with_instruction=len(args.task) > 1)
     if observation.with_instruction and int(params.get("frame_stack", 0)) > 1:
         raise BaselineConfigError("frame_stack is supported for single-task (image-only) policies")
+    if observation.with_instruction and "features_extractor" in params.get("policy_kwargs", {}):
+        # Dict observations go through SB3's CombinedExtractor (NatureCNN + flatten), not an image CNN.
+        params = {**params, "policy_kwargs": {k: v for k, v in params["policy_kwargs"].items()
+                                              if k not in ("features_extractor", "features_extractor_kwargs")}}
     return TrainConfig(
         benchmark=args.benchmark,
         tasks=list(args.task),

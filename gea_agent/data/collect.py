@@ -1,0 +1,464 @@
+"""``gea-collect``: record successful expert episodes of a benchmark as GEA Parquet shards.
+
+Usage::
+
+    gea-collect --benchmark babyai --tasks GoToRedBall OpenDoorColor --split train --episodes 100 \\
+        --out data/babyai-train [--workers 2] [--expert expert] [--seed 0] [--render-size 128]
+
+Every attempt ``i`` of a task runs the expert from ``reset(seed=episode_seed(seed, benchmark,
+task, i))`` (the leaderboard's seed function), so the episodes depend on ``(seed, benchmark,
+task, i)`` alone, not on the number of workers or on interruptions. The dataset of a task is its
+first ``--episodes`` *successful* attempts in attempt order; failed attempts are skipped (and
+listed in the shard footers) until that many succeed or ``--max-attempts`` attempts were made.
+Attempts run in chunks; each chunk becomes one shard, written atomically, so after ``kill -9``
+a rerun of the same command keeps every complete shard and runs only what is missing. A rerun
+with more episodes or more tasks appends. Exit status: 0 when every task has its episodes,
+1 when some task ran out of attempts (or a chunk kept failing), 2 on bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import importlib
+import json
+import math
+import multiprocessing as mp
+import os
+import platform
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from gea_agent.data.native import (
+    DATA_DIR,
+    FORMAT,
+    MANIFEST,
+    RecordedEpisode,
+    list_shards,
+    read_footer,
+    read_manifest,
+    shard_name,
+    write_shard,
+)
+from gea_envs.benchmarks import load_benchmarks
+from gea_envs.core import as_render_size
+from leaderboard.runner import episode_seed
+
+GENERATOR = "gea-collect/1"
+TRACKED_PACKAGES = ("gea-suite", "gymnasium", "numpy", "minigrid", "metaworld", "mujoco", "pyarrow", "pillow")
+# Identity of a dataset: a rerun into the same directory must agree on these.
+IDENTITY = ("format", "benchmark", "split", "seed", "expert", "render_size", "max_steps")
+
+
+@dataclass(frozen=True)
+class ChunkJob:
+    """Attempts ``[start, stop)`` of one task: what a worker needs (picklable)."""
+
+    benchmark: str
+    task: str
+    split: str
+    start: int
+    stop: int
+    run_seed: int
+    out_dir: str
+    render_size: tuple[int, int]
+    max_steps: int | None
+    expert: str
+    benchmarks_file: str
+
+
+# -- inside a worker ---------------------------------------------------------------------------
+_ENVS: dict[str, tuple[Any, Any]] = {}  # env id -> (env, expert), the last two tasks of this process
+MAX_CACHED_ENVS = 2
+
+
+def make_expert_for(env: Any, expert: str) -> Any:
+    """``"expert"``: the domain's scripted expert; ``"module:callable"``: ``callable(env)``."""
+    if expert == "expert":
+        from gea_envs import make_expert
+
+        return make_expert(env)
+    module, _, attr = expert.partition(":")
+    if not attr:
+        raise ValueError(f"--expert must be 'expert' or 'module:callable', got {expert!r}")
+    return getattr(importlib.import_module(module), attr)(env)
+
+
+def _env_for(job: ChunkJob) -> tuple[Any, Any]:
+    import gymnasium as gym
+
+    from gea_envs import register_benchmarks
+
+    bench = load_benchmarks(job.benchmarks_file).benchmark(job.benchmark)
+    env_id = bench.env_id(job.task)
+    key = f"{env_id}@{job.split}@{job.render_size}@{job.expert}"
+    if key in _ENVS:
+        _ENVS[key] = _ENVS.pop(key)  # most recently used last
+        return _ENVS[key]
+    while len(_ENVS) >= MAX_CACHED_ENVS:
+        env, _ = _ENVS.pop(next(iter(_ENVS)))
+        env.close()
+    if env_id not in gym.registry:
+        register_benchmarks(load_benchmarks(job.benchmarks_file))
+    kwargs: dict[str, Any] = {"split": job.split, "render_size": job.render_size}
+    if job.max_steps is not None:
+        kwargs["max_episode_steps"] = job.max_steps
+    env = gym.make(env_id, **kwargs)
+    _ENVS[key] = (env, make_expert_for(env, job.expert))
+    return _ENVS[key]
+
+
+def run_attempt(env: Any, expert: Any, attempt: int, seed: int) -> RecordedEpisode:
+    """One expert episode from ``reset(seed=seed)``: every observation, action and reward."""
+    import numpy as np
+
+    obs, info = env.reset(seed=seed)
+    episode = RecordedEpisode(episode=attempt, seed=seed, sim_seed=info.get("sim_seed"),
+                              instruction=obs["instruction"], frames=[obs["rgb"]], actions=[], rewards=[],
+                              success=False)
+    done = False
+    while not done:
+        action = expert.act(obs)
+        obs, reward, terminated, truncated, info = env.step(action)
+        episode.actions.append(np.array(action, dtype=np.float32) if not isinstance(action, str) else action)
+        episode.rewards.append(float(reward))
+        episode.frames.append(obs["rgb"])
+        done = terminated or truncated
+    episode.success = bool(info.get("success", False))
+    return episode
+
+
+def run_chunk(job: ChunkJob) -> dict[str, Any]:
+    """Run attempts ``[start, stop)`` and write their shard; return its footer."""
+    from gea_envs import spec_of
+
+    env, expert = _env_for(job)
+    attempts = []
+    for attempt in range(job.start, job.stop):
+        seed = episode_seed(job.run_seed, job.benchmark, job.task, attempt)
+        try:
+            attempts.append(run_attempt(env, expert, attempt, seed))
+        except Exception:  # noqa: BLE001 - a failed attempt is skipped like an unsuccessful one
+            attempts.append(RecordedEpisode(attempt, seed, None, "", [], [], [], False,
+                                            error=traceback.format_exc(limit=3).strip()[-1000:]))
+            for key in [k for k, v in _ENVS.items() if v[0] is env]:  # rebuild the env: its state is unknown
+                _ENVS.pop(key)[0].close()
+            env, expert = _env_for(job)
+    path = Path(job.out_dir) / DATA_DIR / job.task / shard_name(job.start, job.stop)
+    return write_shard(path, spec_of(env), attempts, job.start, job.stop)
+
+
+def _init_worker(benchmarks_file: str) -> None:
+    os.environ["GEA_BENCHMARKS"] = benchmarks_file
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    with contextlib.suppress(Exception):  # die with the coordinator (Linux), never write shards orphaned
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    if "torch" in sys.modules:  # an expert that uses torch: one thread per process on few cores
+        sys.modules["torch"].set_num_threads(1)
+
+
+# -- the coordinator ---------------------------------------------------------------------------
+@dataclass
+class TaskState:
+    task: str
+    target: int
+    max_attempts: int
+    done: dict[int, dict[str, Any]] = field(default_factory=dict)  # chunk start -> footer
+    in_flight: dict[int, int] = field(default_factory=dict)  # chunk start -> stop
+    failures: dict[int, int] = field(default_factory=dict)  # attempt -> times it failed alone
+
+    def prefix(self) -> tuple[int, list[dict[str, Any]], int]:
+        """(covered, successes, failed) of the contiguous complete chunks from attempt 0."""
+        covered, successes, failed = 0, [], 0
+        while covered in self.done:
+            footer = self.done[covered]
+            successes.extend(footer["episodes"])
+            failed += sum(not a["success"] for a in footer["attempts"])
+            covered = footer["stop"]
+        return covered, successes, failed
+
+    def satisfied(self) -> bool:
+        covered, successes, _ = self.prefix()
+        return len(successes) >= self.target or covered >= self.max_attempts
+
+    def next_chunk(self, chunk_size: int) -> tuple[int, int] | None:
+        """The next attempts to run, or None while what is done or running should be enough."""
+        if self.satisfied():
+            return None
+        attempts = sum(f["stop"] - f["start"] for f in self.done.values())
+        wins = sum(len(f["episodes"]) for f in self.done.values())
+        rate = max(0.05, (wins + 1) / (attempts + 1))
+        # Walk the chunks that will be contiguous once the running ones finish.
+        position, expected = 0, 0.0
+        while True:
+            if position in self.done:
+                expected += len(self.done[position]["episodes"])
+                position = self.done[position]["stop"]
+            elif position in self.in_flight:
+                expected += rate * (self.in_flight[position] - position)
+                position = self.in_flight[position]
+            else:
+                break
+        if expected >= self.target or position >= self.max_attempts:
+            return None
+        later = [s for s in list(self.done) + list(self.in_flight) if s > position]
+        size = min(chunk_size, max(1, math.ceil((self.target - expected) / rate)))
+        stop = min(position + size, self.max_attempts, *later) if later else min(position + size, self.max_attempts)
+        return position, stop
+
+
+def package_versions() -> dict[str, str]:
+    versions = {}
+    for name in TRACKED_PACKAGES:
+        with contextlib.suppress(metadata.PackageNotFoundError):
+            versions[name] = metadata.version(name)
+    return versions
+
+
+def build_manifest(identity: dict[str, Any], states: dict[str, TaskState], previous: dict[str, Any],
+                   extra: dict[str, Any]) -> dict[str, Any]:
+    tasks = dict(previous.get("tasks", {}))
+    for name, state in states.items():
+        covered, successes, failed = state.prefix()
+        chosen = successes[: state.target]
+        spec = next((f["spec"] for f in state.done.values() if f["spec"]), tasks.get(name, {}).get("spec"))
+        tasks[name] = dict(
+            target=state.target, episodes=len(chosen), complete=len(chosen) >= state.target, attempts=covered,
+            failed=failed, steps=sum(e["length"] for e in chosen), max_attempts=state.max_attempts, spec=spec,
+            seeds=[dict(episode=e["episode"], seed=e["seed"], sim_seed=e["sim_seed"], length=e["length"])
+                   for e in chosen],
+        )
+    return {**identity, "generator": GENERATOR, **extra, "tasks": dict(sorted(tasks.items())),
+            "total_episodes": sum(t["episodes"] for t in tasks.values())}
+
+
+def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
+    os.replace(tmp, path)
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="gea-collect", description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--benchmark", required=True, help="benchmark key in benchmarks.yaml (babyai, metaworld)")
+    parser.add_argument("--tasks", nargs="+", help="task names (default: every task of the benchmark)")
+    parser.add_argument("--split", default="train", help="split to collect from (default: train)")
+    parser.add_argument("--episodes", type=int, required=True, help="successful episodes per task")
+    parser.add_argument("--out", required=True, help="dataset directory (created; an existing one is resumed)")
+    parser.add_argument("--workers", type=int, default=1, help="worker processes (1 = run in this process)")
+    parser.add_argument("--expert", default="expert", help="'expert' (the domain's scripted expert) or module:callable")
+    parser.add_argument("--seed", type=int, default=0, help="run seed; episode seeds derive from it (default 0)")
+    parser.add_argument("--render-size", type=int, help="frame size (default: the benchmark's render_size)")
+    parser.add_argument("--max-steps", type=int, help="episode time limit (default: the benchmark's)")
+    parser.add_argument("--max-attempts", type=int, help="attempts per task before giving up (default 4N+16)")
+    parser.add_argument("--chunk-size", type=int, default=16, help="attempts per shard at most (default 16)")
+    parser.add_argument("--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    for name in ("episodes", "workers", "chunk_size"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be >= 1")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    log = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr, flush=True))
+    benchmarks = load_benchmarks()
+    try:
+        bench = benchmarks.benchmark(args.benchmark)
+        bench.check_split(args.split)
+        tasks = args.tasks or list(bench.tasks)
+        for task in tasks:
+            bench.task(task)
+    except KeyError as err:
+        print(f"gea-collect: {err.args[0]}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    render_size = as_render_size(args.render_size or bench.render_size)
+    identity = dict(format=FORMAT, benchmark=bench.key, split=args.split, seed=args.seed, expert=args.expert,
+                    render_size=list(render_size), max_steps=args.max_steps or bench.max_steps)
+    previous = read_manifest(out) or {}
+    mismatch = {k: (previous[k], identity[k]) for k in IDENTITY if k in previous and previous[k] != identity[k]}
+    if mismatch:
+        details = ", ".join(f"{k}: {old!r} there, {new!r} asked" for k, (old, new) in mismatch.items())
+        print(f"gea-collect: {out} holds a different dataset ({details}); use another --out", file=sys.stderr)
+        return 2
+    max_attempts = args.max_attempts or 4 * args.episodes + 16
+    states: dict[str, TaskState] = {}
+    shards = list_shards(out)
+    for task in tasks:
+        old_target = previous.get("tasks", {}).get(task, {}).get("target", 0)
+        state = TaskState(task, max(args.episodes, old_target), max(max_attempts, args.episodes))
+        for start, _stop, path in shards.get(task, []):
+            state.done[start] = read_footer(path)
+        states[task] = state
+    extra = dict(benchmarks_file=str(benchmarks.path), benchmarks_sha256=benchmarks.sha256,
+                 packages=package_versions(), python=platform.python_version(), command=["gea-collect", *sys.argv[1:]]
+                 if argv is None else ["gea-collect", *argv])
+    previous = build_manifest(identity, states, previous, extra)
+    write_json_atomic(out / MANIFEST, previous)
+
+    def job_for(state: TaskState, start: int, stop: int) -> ChunkJob:
+        return ChunkJob(bench.key, state.task, args.split, start, stop, args.seed, str(out), render_size,
+                        args.max_steps, args.expert, str(benchmarks.path))
+
+    def on_done(state: TaskState, footer: dict[str, Any], t0: float) -> None:
+        state.in_flight.pop(footer["start"], None)
+        state.done[footer["start"]] = footer
+        nonlocal previous
+        manifest = build_manifest(identity, states, previous, extra)
+        write_json_atomic(out / MANIFEST, manifest)
+        previous = manifest
+        info = manifest["tasks"][state.task]
+        log(f"{state.task}: attempts {footer['start']}-{footer['stop'] - 1}: {len(footer['episodes'])} ok; "
+            f"{info['episodes']}/{state.target} episodes ({time.perf_counter() - t0:.1f}s)")
+
+    def pending_jobs() -> list[ChunkJob]:
+        jobs = []
+        for state in states.values():
+            chunk = state.next_chunk(args.chunk_size)
+            if chunk is not None:
+                state.in_flight[chunk[0]] = chunk[1]
+                jobs.append(job_for(state, *chunk))
+        return jobs
+
+    t0 = time.perf_counter()
+    if args.workers == 1:
+        while jobs := pending_jobs():
+            for job in jobs:
+                on_done(states[job.task], run_chunk(job), t0)
+    else:
+        _run_pool(args.workers, str(benchmarks.path), states, pending_jobs, on_done, t0, log)
+    code = 0
+    for state in states.values():
+        info = previous["tasks"][state.task]
+        if not info["complete"]:
+            log(f"gea-collect: {state.task}: only {info['episodes']}/{state.target} successful episodes "
+                f"in {info['attempts']} attempts (--max-attempts {state.max_attempts})")
+            code = 1
+    total = sum(previous["tasks"][t]["episodes"] for t in tasks)
+    log(f"gea-collect: {total} episodes of {len(tasks)} tasks in {out} ({time.perf_counter() - t0:.1f}s)")
+    return code
+
+
+def _worker_loop(conn: Any, benchmarks_file: str) -> None:
+    _init_worker(benchmarks_file)
+    try:
+        while True:
+            job = conn.recv()
+            if job is None:
+                break
+            try:
+                conn.send(("done", run_chunk(job)))
+            except Exception:  # noqa: BLE001 - reported to the coordinator, which retries once
+                conn.send(("error", traceback.format_exc(limit=4)))
+    except (EOFError, KeyboardInterrupt):
+        pass
+
+
+@dataclass
+class _Worker:
+    process: Any
+    conn: Any
+    job: ChunkJob | None = None
+    last_task: str | None = None
+
+
+def _run_pool(workers: int, benchmarks_file: str, states: dict[str, TaskState], pending_jobs: Any, on_done: Any,
+              t0: float, log: Any) -> None:
+    """Chunks on spawned worker processes (one pipe each, so a death is pinned on its chunk). A chunk
+    that failed (its worker died or raised) is rerun one attempt at a time; an attempt that fails
+    twice is recorded as a failed attempt, so the task goes on."""
+    from multiprocessing.connection import wait
+
+    ctx = mp.get_context("spawn")
+    queue: list[ChunkJob] = []
+
+    def start() -> _Worker:
+        parent, child = ctx.Pipe()
+        process = ctx.Process(target=_worker_loop, args=(child, benchmarks_file), daemon=True)
+        process.start()
+        child.close()
+        return _Worker(process, parent)
+
+    def failed(worker: _Worker, why: str) -> None:
+        job = worker.job
+        assert job is not None
+        worker.job = None
+        state = states[job.task]
+        if job.stop - job.start > 1:  # find the attempt that fails: rerun the chunk one attempt at a time
+            log(f"gea-collect: {job.task}: attempts {job.start}-{job.stop - 1} failed ({why}); rerunning them singly")
+            state.in_flight.pop(job.start, None)
+            singles = [dataclasses.replace(job, start=a, stop=a + 1) for a in range(job.start, job.stop)]
+            for single in singles:
+                state.in_flight[single.start] = single.stop
+            queue[:0] = singles
+            return
+        state.failures[job.start] = state.failures.get(job.start, 0) + 1
+        if state.failures[job.start] < 2:
+            log(f"gea-collect: {job.task}: attempt {job.start} failed ({why}); retrying")
+            queue.insert(0, job)
+            return
+        # Failed twice on its own: a failed attempt like any other, recorded in a shard of its own.
+        log(f"gea-collect: {job.task}: attempt {job.start} failed twice ({why}); recorded as failed")
+        seed = episode_seed(job.run_seed, job.benchmark, job.task, job.start)
+        path = Path(job.out_dir) / DATA_DIR / job.task / shard_name(job.start, job.stop)
+        record = RecordedEpisode(job.start, seed, None, "", [], [], [], False, error=why)
+        on_done(state, write_shard(path, None, [record], job.start, job.stop, task=job.task), t0)
+
+    pool = [start() for _ in range(workers)]
+    try:
+        while True:
+            queue.extend(pending_jobs())
+            for worker in pool:
+                if worker.job is None and queue:
+                    job = next((j for j in queue if j.task == worker.last_task), queue[0])
+                    queue.remove(job)
+                    worker.job, worker.last_task = job, job.task
+                    worker.conn.send(job)
+            busy = [w for w in pool if w.job is not None]
+            if not busy:
+                return
+            ready = wait([w.conn for w in busy] + [w.process.sentinel for w in busy])
+            for index, worker in enumerate(pool):
+                if worker.job is None or not (worker.conn in ready or worker.process.sentinel in ready):
+                    continue
+                message = None
+                try:
+                    if worker.conn.poll():
+                        message = worker.conn.recv()
+                except (EOFError, OSError):
+                    message = None
+                if message is not None and message[0] == "done":
+                    job, worker.job = worker.job, None
+                    on_done(states[job.task], message[1], t0)
+                elif message is not None:
+                    failed(worker, message[1].strip().splitlines()[-1])
+                elif not worker.process.is_alive():
+                    failed(worker, f"worker process died, exit code {worker.process.exitcode}")
+                    worker.conn.close()
+                    pool[index] = start()
+    finally:
+        for worker in pool:
+            with contextlib.suppress(BrokenPipeError, OSError):
+                worker.conn.send(None)
+        for worker in pool:
+            worker.process.join(timeout=10)
+            if worker.process.is_alive():
+                worker.process.kill()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

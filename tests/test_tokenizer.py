@@ -1,0 +1,191 @@
+"""The residual-VQ action tokenizer: shapes, padding/truncation, token ids, save/load, training, CLI."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from gea_agent.data.native import RecordedEpisode, shard_name, write_shard
+from gea_agent.tokenizer import PAPER, SMALL, TINY, ActionStats, ActionTokenizer, get_config
+from gea_agent.tokenizer.train import ActionData, evaluate, is_heldout, lr_factor, main, train
+from gea_envs.core import EmbodimentSpec
+
+torch.set_num_threads(1)
+
+
+def structured_actions(n: int, dim: int, seed: int) -> np.ndarray:
+    """Low-dimensional structure like a scripted controller's: a few modes, saturated gripper, offsets."""
+    rng = np.random.default_rng(seed)
+    phase = rng.uniform(0, 2 * np.pi, n)
+    base = np.stack([np.sin(phase * (k + 1) + k) for k in range(dim)], axis=1)
+    gripper = np.where(rng.random(n) < 0.5, -1.0, 1.0)
+    base[:, -1] = gripper
+    return (base * np.linspace(0.5, 2.0, dim) + np.arange(dim)).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def data():
+    return {
+        "arm4": ActionData("arm4", structured_actions(3000, 4, 0), structured_actions(500, 4, 1), (30, 5)),
+        "arm7": ActionData("arm7", structured_actions(3000, 7, 2), structured_actions(500, 7, 3), (30, 5)),
+    }
+
+
+@pytest.fixture(scope="module")
+def trained(data):
+    return train(data, TINY.with_(updates=400), seed=0, log_every=100, log=lambda m: None)
+
+
+def test_configs_follow_the_paper():
+    assert (PAPER.max_action_dim, PAPER.hidden_dim, PAPER.num_layers, PAPER.latent_dim) == (21, 4096, 4, 1024)
+    assert (PAPER.num_codebooks, PAPER.codebook_size, PAPER.commitment_weight) == (2, 512, 1.0)
+    assert (PAPER.updates, PAPER.batch_size, PAPER.warmup_fraction, PAPER.token_base) == (15_000, 2048, 0.1, 30_000)
+    assert PAPER.token_layout == "shared" and SMALL.codebook_size == 512 and get_config("tiny") is TINY
+    with pytest.raises(KeyError):
+        get_config("huge")
+
+
+def test_lr_schedule_warms_up_linearly_then_decays_to_zero():
+    factors = [lr_factor(s, 100, 0.1) for s in range(100)]
+    assert factors[0] == pytest.approx(0.1) and factors[9] == pytest.approx(1.0)
+    assert all(a >= b for a, b in zip(factors[9:], factors[10:], strict=False))
+    assert lr_factor(99, 100, 0.1) < 0.001 and lr_factor(100, 100, 0.1) == 0.0
+
+
+def test_normalisation_maps_the_training_range_to_minus_one_one():
+    actions = np.array([[0.0, 5.0, 2.0], [10.0, 5.0, 4.0]], np.float32)
+    stats = ActionStats.compute(actions, "minmax")
+    np.testing.assert_allclose(stats.normalize(actions), [[-1, 0, -1], [1, 0, 1]])  # constant dim -> 0
+    np.testing.assert_allclose(stats.unnormalize(stats.normalize(actions)), actions, atol=1e-6)
+    z = ActionStats.compute(actions, "zscore")
+    np.testing.assert_allclose(z.normalize(actions)[:, 0], [-1, 1])
+    assert ActionStats.from_dict(json.loads(json.dumps(stats.to_dict()))).to_dict() == stats.to_dict()
+
+
+def test_training_reduces_reconstruction_error_and_uses_the_codebooks(data, trained):
+    tokenizer, history = trained
+    assert tokenizer.max_action_dim == 7  # padded to the largest dataset
+    untrained = ActionTokenizer(TINY, tokenizer.stats)
+    with torch.no_grad():  # k-means init of the untrained codebooks on some actions
+        untrained.model.train()
+        untrained.model(torch.from_numpy(untrained.prepare(data["arm7"].train[:512], "arm7")[0]))
+    before = evaluate(untrained, data)["mse_avg"]
+    after = evaluate(tokenizer, data)
+    assert after["mse_avg"] < 0.25 * before and after["mse_avg"] < 0.02, (before, after)
+    assert history[-1]["heldout_mse_avg"] < history[0]["heldout_mse_avg"]
+    assert all(c["codes_used"] > 16 for c in after["codebooks"])  # no collapse
+    assert set(after["datasets"]) == {"arm4", "arm7"}
+
+
+def test_encode_decode_shapes_padding_and_truncation(data, trained):
+    tokenizer, _ = trained
+    actions = data["arm4"].heldout[:10]
+    codes = tokenizer.encode(actions, "arm4")
+    assert codes.shape == (10, 2) and codes.dtype == np.int64 and codes.min() >= 0 and codes.max() < 64
+    assert tokenizer.decode(codes, "arm4").shape == (10, 4)
+    assert tokenizer.decode(codes, "arm4", action_dim=2).shape == (10, 2)  # truncated from the right
+    np.testing.assert_array_equal(tokenizer.decode(codes, "arm4", action_dim=2), tokenizer.decode(codes, "arm4")[:, :2])
+    assert tokenizer.decode(codes, "arm4", action_dim=7).shape == (10, 7)
+    single = tokenizer.encode(actions[0], "arm4")
+    assert single.shape == (2,) and tokenizer.decode(single, "arm4").shape == (4,)
+    np.testing.assert_array_equal(tokenizer.encode(torch.from_numpy(actions), "arm4"), codes)
+    padded, mask = tokenizer.prepare(actions, "arm4")
+    assert padded.shape == (10, 7) and not padded[:, 4:].any() and mask.sum() == 40
+    recon = tokenizer.decode(codes, "arm4")
+    stats = tokenizer.stats["arm4"]
+    assert np.all(recon >= stats.low - 1e-5) and np.all(recon <= stats.high + 1e-5)  # clipped to the data range
+    with pytest.raises(ValueError, match="4-dim"):
+        tokenizer.encode(np.zeros((2, 5)), "arm4")
+    with pytest.raises(KeyError, match="no normalisation"):
+        tokenizer.encode(actions, "unknown")
+    with pytest.raises(ValueError, match="codes must be in"):
+        tokenizer.decode(np.array([[0, 64]]), "arm4")
+
+
+def test_token_ids_shared_range_as_in_the_paper_and_per_codebook(trained):
+    tokenizer, _ = trained
+    codes = np.array([[0, 63], [5, 5]])
+    ids = tokenizer.token_ids(codes)
+    np.testing.assert_array_equal(ids, [[30000, 30063], [30005, 30005]])
+    np.testing.assert_array_equal(tokenizer.codes_from_token_ids(ids), codes)
+    assert tokenizer.vocab_range == range(30000, 30064) and tokenizer.allowed_token_ids(1) == range(30000, 30064)
+    per = ActionTokenizer(TINY.with_(token_layout="per_codebook", token_base=100), tokenizer.stats)
+    np.testing.assert_array_equal(per.token_ids(codes), [[100, 100 + 64 + 63], [105, 100 + 64 + 5]])
+    np.testing.assert_array_equal(per.codes_from_token_ids(per.token_ids(codes)), codes)
+    assert per.allowed_token_ids(1) == range(164, 228) and per.vocab_range == range(100, 228)
+    with pytest.raises(ValueError, match="outside the action vocabulary"):
+        per.codes_from_token_ids(np.array([[100, 100]]))
+    paper = ActionTokenizer(PAPER.with_(hidden_dim=8, latent_dim=4), {"a": tokenizer.stats["arm4"]})
+    assert paper.vocab_range == range(30000, 30512) and paper.max_action_dim == 21
+
+
+def test_save_and_load_give_an_identical_tokenizer(tmp_path, data, trained):
+    tokenizer, _ = trained
+    tokenizer.save(tmp_path / "tok")
+    assert {p.name for p in (tmp_path / "tok").iterdir()} == {"tokenizer.json", "model.safetensors"}
+    loaded = ActionTokenizer.load(tmp_path / "tok")
+    for name in ("arm4", "arm7"):
+        actions = data[name].heldout
+        np.testing.assert_array_equal(loaded.encode(actions, name), tokenizer.encode(actions, name))
+        codes = tokenizer.encode(actions, name)
+        np.testing.assert_array_equal(loaded.decode(codes, name), tokenizer.decode(codes, name))
+    a, b = tokenizer.model.state_dict(), loaded.model.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert loaded.config == tokenizer.config and loaded.max_action_dim == 7
+    assert loaded.info["updates"] == 400
+
+
+def test_heldout_split_is_by_episode_and_stable():
+    picks = [is_heldout("metaworld", "reach", e, 0.2) for e in range(2000)]
+    assert picks == [is_heldout("metaworld", "reach", e, 0.2) for e in range(2000)]
+    assert abs(sum(picks) / 2000 - 0.2) < 0.03
+
+
+def write_continuous_dataset(root, lengths, dim, seed):
+    spec = EmbodimentSpec(root.name, "task", "d", "e", "continuous", "c", "a", "x", "s", "c", action_dim=dim)
+    actions = structured_actions(sum(lengths), dim, seed)
+    records, offset = [], 0
+    for e, n in enumerate(lengths):
+        frames = [np.zeros((2, 2, 3), np.uint8)] * (n + 1)
+        records.append(RecordedEpisode(e, e, e, "do it", frames, list(actions[offset: offset + n]), [0.0] * n, True))
+        offset += n
+    write_shard(root / "data" / "task" / shard_name(0, len(lengths)), spec, records, 0, len(lengths))
+    return actions
+
+
+def test_trainer_cli_reads_datasets_and_saves_the_tokenizer(tmp_path, capsys):
+    write_continuous_dataset(tmp_path / "armA", [40] * 20, 3, 0)
+    write_continuous_dataset(tmp_path / "armB", [30] * 20, 5, 1)
+    out = tmp_path / "tok"
+    assert main(["--data", str(tmp_path / "armA"), str(tmp_path / "armB"), "--config", "tiny", "--updates", "60",
+                 "--log-every", "30", "--out", str(out), "--val-fraction", "0.2"]) == 0
+    text = capsys.readouterr().out
+    assert "held-out reconstruction MSE" in text and "armA" in text and "armB" in text
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["datasets"]) == {"armA", "armB"} and metrics["mse_avg"] > 0
+    log = [json.loads(line) for line in (out / "train_log.jsonl").read_text().splitlines()]
+    assert [entry["update"] for entry in log] == [30, 60]
+    tokenizer = ActionTokenizer.load(out)
+    assert tokenizer.max_action_dim == 5 and tokenizer.info["datasets"]["armA"]["episodes"][1] > 0
+    assert tokenizer.info["threads"] == 1
+
+
+@pytest.mark.slow
+def test_tokenized_expert_actions_still_solve_metaworld_tasks(tmp_path):
+    """Closed loop: collect, train the small tokenizer, run raw vs encode->decode expert on test episodes."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from gea_agent.data.collect import main as collect
+    from gea_agent.tokenizer.evaluate import closed_loop
+
+    tasks = ["reach", "push", "drawer-open", "button-press"]
+    assert collect(["--benchmark", "metaworld", "--tasks", *tasks, "--episodes", "6", "--render-size", "32",
+                    "--out", str(tmp_path / "mw"), "--quiet", "--workers", "2"]) == 0
+    assert main(["--data", str(tmp_path / "mw"), "--config", "small", "--updates", "1500", "--log-every", "500",
+                 "--out", str(tmp_path / "tok")]) == 0
+    result = closed_loop(ActionTokenizer.load(tmp_path / "tok"), "metaworld", tasks, episodes=3, split="test")
+    raw, tokenized = result["raw"]["success_rate"], result["tokenized"]["success_rate"]
+    assert raw >= 0.9 and tokenized >= raw - 0.1, result
