@@ -76,3 +76,29 @@ def _run_expert(env: gym.Env, seed: int, max_steps: int | None = None) -> dict[s
 def run_expert() -> Callable[..., dict[str, Any]]:
     """``run_expert(env, seed, max_steps=None)`` -> {"actions", "rewards", "success", "first_obs", "sim_seed"}."""
     return _run_expert
+
+
+# -- CI installs every extra: there, a test skipped for a missing extra is a failed install ------
+def _missing_extra(report: pytest.CollectReport | pytest.TestReport) -> bool:
+    return os.environ.get("CI") == "true" and report.skipped and "extra" in str(report.longrepr)
+
+
+def _fail(report: pytest.CollectReport | pytest.TestReport) -> None:
+    report.outcome = "failed"
+    report.longrepr = f"CI=true installs every extra (make setup), but this was skipped: {report.longrepr}"
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector: pytest.Collector) -> Iterator[None]:
+    outcome = yield
+    report = outcome.get_result()
+    if _missing_extra(report):
+        _fail(report)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo) -> Iterator[None]:
+    outcome = yield
+    report = outcome.get_result()
+    if _missing_extra(report):
+        _fail(report)
