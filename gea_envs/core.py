@@ -225,8 +225,10 @@ class GEAEnv(gym.Env[dict[str, Any], Action], ABC):
     Args:
         spec: the embodiment spec of this benchmark task.
         split: the split name (``"train"``, ``"test"``, ...), a key of ``splits``.
-        splits: the seed ranges of every split of the benchmark (from ``benchmarks.yaml``).
-        render_size: observation image size, an int or ``(height, width)``.
+        splits: the seed ranges of every split; default: the benchmark's in ``benchmarks.yaml``
+            (which also checks that ``spec.task`` is one of its tasks).
+        render_size: observation image size, an int or ``(height, width)``; default: the
+            benchmark's ``render_size``.
         render_mode: only ``"rgb_array"`` (or ``None``); ``render()`` returns the observation image.
         invalid_action: ``"raise"`` raises :class:`InvalidActionError` on a text action outside
             the vocabulary; ``"noop"`` leaves the simulator untouched for that step (it still
@@ -240,11 +242,20 @@ class GEAEnv(gym.Env[dict[str, Any], Action], ABC):
         spec: EmbodimentSpec,
         *,
         split: str,
-        splits: dict[str, SeedRange],
-        render_size: int | Sequence[int],
+        splits: dict[str, SeedRange] | None = None,
+        render_size: int | Sequence[int] | None = None,
         render_mode: str | None = None,
         invalid_action: InvalidActionMode = "raise",
     ):
+        if splits is None or render_size is None:
+            # The benchmark's entry in benchmarks.yaml: its splits, default image size, and the
+            # check that ``spec.task`` is one of its tasks (imported here: the registry imports us).
+            from gea_envs.registry import benchmark_config
+
+            bench = benchmark_config(spec.benchmark)
+            bench.task(spec.task)
+            splits = bench.splits if splits is None else splits
+            render_size = bench.render_size if render_size is None else render_size
         if split not in splits:
             raise ValueError(f"unknown split {split!r} for {spec.benchmark}; known splits: {sorted(splits)}")
         if invalid_action not in ("raise", "noop"):

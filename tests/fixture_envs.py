@@ -11,7 +11,6 @@ from typing import Any
 import numpy as np
 
 from gea_envs.core import EmbodimentSpec, GEAEnv, SimStep
-from gea_envs.registry import benchmark_config
 
 ACTIONS = ("left", "right")
 FIXTURE_YAML = """
@@ -53,14 +52,12 @@ class FixtureEnv(GEAEnv):
 
     def __init__(self, task: str, split: str = "train", render_size: Any = None, render_mode: str | None = None,
                  invalid_action: str = "raise", benchmark: str = "fixture"):
-        bench = benchmark_config(benchmark)
-        bench.task(task)
         spec = EmbodimentSpec(
             benchmark=benchmark, task=task, domain="test", embodiment="none", action_type="text",
             control="discrete", text_actions=ACTIONS, agent_description="a test agent",
             actions_description="left, right", simulator="none", camera="none",
         )
-        super().__init__(spec, split=split, splits=bench.splits, render_size=render_size or bench.render_size,
+        super().__init__(spec, split=split, render_size=render_size,
                          render_mode=render_mode, invalid_action=invalid_action)  # type: ignore[arg-type]
         self.task = task
         self.target = 0

@@ -157,8 +157,6 @@ class AtariEnv(GEAEnv):
         invalid_action: InvalidActionMode = "raise",
         benchmark: str = "atari",
     ):
-        bench = benchmark_config(benchmark)
-        config = bench.task(task)
         if task not in GAMES:
             raise ValueError(f"unknown Atari game {task!r}; known: {sorted(GAMES)}")
         self.sim = make_ale_sim(task)
@@ -168,12 +166,11 @@ class AtariEnv(GEAEnv):
         super().__init__(
             atari_spec(task, text_actions, benchmark),
             split=split,
-            splits=bench.splits,
-            render_size=render_size or bench.render_size,
+            render_size=render_size,
             render_mode=render_mode,
             invalid_action=invalid_action,
         )
-        self.human_score = config.reference_score
+        self.human_score = benchmark_config(benchmark).task(task).reference_score
         self.episode_return = 0.0
         h, w = self.ale.getScreenDims()
         self._screens = np.zeros((2, h, w, 3), dtype=np.uint8)

@@ -17,7 +17,6 @@ import numpy as np
 
 from gea_envs._deps import require
 from gea_envs.core import EmbodimentSpec, GEAEnv, InvalidActionMode, SimStep, resize_rgb
-from gea_envs.registry import benchmark_config
 
 gym = require("gymnasium", "babyai", "BabyAI")
 require("minigrid", "babyai", "BabyAI")
@@ -60,13 +59,10 @@ class BabyAIEnv(GEAEnv):
         invalid_action: InvalidActionMode = "raise",
         benchmark: str = "babyai",
     ):
-        bench = benchmark_config(benchmark)
-        bench.task(task)
         super().__init__(
             babyai_spec(task, benchmark),
             split=split,
-            splits=bench.splits,
-            render_size=render_size or bench.render_size,
+            render_size=render_size,
             render_mode=render_mode,
             invalid_action=invalid_action,
         )

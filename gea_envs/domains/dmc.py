@@ -24,7 +24,6 @@ from gea_envs.core import (
     InvalidActionMode,
     SimStep,
 )
-from gea_envs.registry import benchmark_config
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 require("dm_control", "dmc", "the DeepMind Control Suite")
@@ -121,8 +120,6 @@ class DMCEnv(GEAEnv):
         invalid_action: InvalidActionMode = "raise",
         benchmark: str = "dmc",
     ):
-        bench = benchmark_config(benchmark)
-        bench.task(task)
         if task not in TASKS:
             raise ValueError(f"unknown dm-control task {task!r}; known: {sorted(TASKS)}")
         self.sim = load_dmc_sim(task, 0)
@@ -132,8 +129,7 @@ class DMCEnv(GEAEnv):
         super().__init__(
             dmc_spec(task, int(spec.shape[0]), benchmark),
             split=split,
-            splits=bench.splits,
-            render_size=render_size or bench.render_size,
+            render_size=render_size,
             render_mode=render_mode,
             invalid_action=invalid_action,
         )

@@ -34,6 +34,7 @@ from gea_envs.core import (
     GEAEnv,
     InvalidActionMode,
     SimStep,
+    as_render_size,
     resize_rgb,
 )
 from gea_envs.registry import benchmark_config
@@ -190,20 +191,16 @@ class HighwayEnv(GEAEnv):
         invalid_action: InvalidActionMode = "raise",
         benchmark: str = "highway",
     ):
-        bench = benchmark_config(benchmark)
-        bench.task(task)
         if task not in TASKS:
             raise ValueError(f"unknown highway-env task {task!r}; known: {sorted(TASKS)}")
-        size = render_size or bench.render_size
-        from gea_envs.core import as_render_size
-
+        # The sim is built (at the frame size) before GEAEnv.__init__, to read its action type.
+        size = render_size or benchmark_config(benchmark).render_size
         height, width = as_render_size(size)
         self.sim = make_highway_sim(task, height, width)
         self.sim.reset(seed=0)  # builds the action type (and so the spec) before the first episode
         super().__init__(
             highway_spec(task, self.sim, benchmark),
             split=split,
-            splits=bench.splits,
             render_size=size,
             render_mode=render_mode,
             invalid_action=invalid_action,

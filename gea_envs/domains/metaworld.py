@@ -20,7 +20,6 @@ import numpy as np
 
 from gea_envs._deps import require
 from gea_envs.core import EmbodimentSpec, GEAEnv, InvalidActionMode, SimStep, resize_rgb
-from gea_envs.registry import benchmark_config
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 require("metaworld", "metaworld", "Meta-World")
@@ -110,18 +109,15 @@ class MetaWorldEnv(GEAEnv):
         invalid_action: InvalidActionMode = "raise",
         benchmark: str = "metaworld",
     ):
-        bench = benchmark_config(benchmark)
-        bench.task(task)
-        if task not in INSTRUCTIONS:
-            raise ValueError(f"Meta-World task {task!r} has no instruction; known: {sorted(INSTRUCTIONS)}")
         super().__init__(
             metaworld_spec(task, benchmark),
             split=split,
-            splits=bench.splits,
-            render_size=render_size or bench.render_size,
+            render_size=render_size,
             render_mode=render_mode,
             invalid_action=invalid_action,
         )
+        if task not in INSTRUCTIONS:
+            raise ValueError(f"Meta-World task {task!r} has no instruction; known: {sorted(INSTRUCTIONS)}")
         height, width = self.render_size
         self.sim = make_metaworld_sim(task, height, width)
         self.raw_obs: np.ndarray | None = None

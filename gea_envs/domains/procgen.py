@@ -29,7 +29,6 @@ from gea_envs.core import (
     SimStep,
     resize_rgb,
 )
-from gea_envs.registry import benchmark_config
 
 # shimmy imports dm_control, which picks GLFW (and warns without a display) unless told otherwise.
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -135,18 +134,15 @@ class ProcgenEnv(GEAEnv):
         invalid_action: InvalidActionMode = "raise",
         benchmark: str = "procgen",
     ):
-        bench = benchmark_config(benchmark)
-        bench.task(task)
-        if task not in GAMES:
-            raise ValueError(f"unknown Procgen game {task!r}; known: {sorted(GAMES)}")
         super().__init__(
             procgen_spec(task, benchmark),
             split=split,
-            splits=bench.splits,
-            render_size=render_size or bench.render_size,
+            render_size=render_size,
             render_mode=render_mode,
             invalid_action=invalid_action,
         )
+        if task not in GAMES:
+            raise ValueError(f"unknown Procgen game {task!r}; known: {sorted(GAMES)}")
         self.game = task
         self.timeout = TIMEOUTS.get(task, DEFAULT_TIMEOUT)
         self._hires = max(self.render_size) > NATIVE_SIZE
