@@ -4,7 +4,7 @@
 # test. Videos need no package (imageio-ffmpeg ships its binary). Without root or apt-get this
 # prints what to install and exits 0.
 set -euo pipefail
-PACKAGES=(libegl1 libgl1 libgles2 libosmesa6 libglib2.0-0 chromium)
+PACKAGES=(libegl1 libgl1 libgles2 libosmesa6 libglib2.0-0 chromium chromium-driver)
 if ! command -v apt-get >/dev/null; then
   echo "install-system-deps: no apt-get; make sure these are installed: ${PACKAGES[*]}"; exit 0
 fi
