@@ -14,7 +14,8 @@ Agents are named by a spec string:
 - ``module.path:Factory``: a third-party agent; ``Factory()`` (or ``Factory(arg)`` for
   ``module.path:Factory=arg``) returns an object with ``reset`` and ``act``
 - ``sb3:DIR``: a Stable-Baselines3 policy trained by ``gea-baselines train`` into ``DIR``
-- schemes registered with :func:`register_agent` (``gea:PATH`` when it lands)
+- ``gea:PATH``: a GEA checkpoint trained by ``gea-sft`` into ``PATH``
+- schemes registered with :func:`register_agent`
 
 Example:
     >>> agent = make_agent("random")
@@ -48,7 +49,7 @@ AgentFactory = Callable[[str | None], Agent]
 _REGISTRY: dict[str, AgentFactory] = {}
 # Schemes whose agents live in other packages, imported only when named (their dependencies,
 # e.g. torch and stable-baselines3, are optional extras).
-_LAZY: dict[str, str] = {"sb3": "gea_agent.baselines.agent:SB3Agent"}
+_LAZY: dict[str, str] = {"sb3": "gea_agent.baselines.agent:SB3Agent", "gea": "gea_agent.mllm.agent:GEAAgent"}
 
 
 def register_agent(name: str) -> Callable[[AgentFactory], AgentFactory]:

@@ -5,7 +5,8 @@ dims, 4-layer MLP encoder and decoder with 4096 hidden units, 1024-dim latent, 2
 512 codes, commitment weight 1.0, AdamW with 10% linear warm-up then cosine decay to 0, 15k
 updates of batch 256 x 8 GPUs, tokens 30000.. of the LLM vocabulary. The paper does not give the
 learning rate, weight decay, activation or EMA settings: those are ours (marked below).
-``small`` trains in a few minutes on 2 CPU cores; ``tiny`` is for tests.
+``small`` trains in a few minutes on 2 CPU cores; ``compact`` is ``small`` at a quarter of the
+parameters (the repo's embedded GEA model); ``tiny`` is for tests.
 """
 
 from __future__ import annotations
@@ -67,9 +68,12 @@ PAPER = TokenizerConfig(name="paper", max_action_dim=21)
 # ~2 minutes on one CPU thread (35 ms an update); 2 threads were 5.7x slower on 2 busy cores.
 SMALL = TokenizerConfig(name="small", hidden_dim=512, num_layers=4, latent_dim=128, lr=1e-3, updates=3000,
                         batch_size=256)
+# For checkpoints shipped in the repo (~1 MB): the embedded GEA model's tokenizer.
+COMPACT = TokenizerConfig(name="compact", hidden_dim=256, num_layers=3, latent_dim=64, lr=1e-3, updates=3000,
+                          batch_size=256)
 TINY = TokenizerConfig(name="tiny", hidden_dim=64, num_layers=2, latent_dim=16, codebook_size=64, lr=3e-3,
                        updates=300, batch_size=128)
-CONFIGS = {c.name: c for c in (PAPER, SMALL, TINY)}
+CONFIGS = {c.name: c for c in (PAPER, SMALL, COMPACT, TINY)}
 
 
 def get_config(name: str) -> TokenizerConfig:

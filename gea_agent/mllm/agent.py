@@ -1,0 +1,51 @@
+"""``--agent gea:PATH``: a GEA checkpoint acting through the leaderboard's agent protocol.
+
+``PATH`` is a checkpoint directory written by ``gea-sft`` (or :meth:`GEAModel.save`). Options
+after the path, comma-separated: ``gea:PATH,temperature=0.7`` samples (seeded per episode)
+instead of greedy decoding. The instruction is read from the episode's first observation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import torch
+
+from gea_agent.mllm.model import GEAModel
+from gea_agent.mllm.policy import GEAPolicy
+from gea_envs import EmbodimentSpec
+from gea_envs.core import Action
+
+
+def parse_agent_arg(arg: str) -> tuple[str, dict[str, float]]:
+    path, *options = arg.split(",")
+    parsed = {}
+    for option in options:
+        key, sep, value = option.partition("=")
+        if key != "temperature" or not sep:
+            raise ValueError(f"unknown GEA agent option {option!r}; known: temperature=FLOAT")
+        parsed[key] = float(value)
+    return path, parsed
+
+
+class GEAAgent:
+    def __init__(self, arg: str | None):
+        if not arg:
+            raise ValueError("the gea agent needs a checkpoint directory: --agent gea:PATH")
+        path, options = parse_agent_arg(arg)
+        torch.set_num_threads(1)  # one thread per worker process: 2 threads were 5-15x slower under load
+        self.policy = GEAPolicy(GEAModel.load(path), temperature=options.get("temperature", 0.0))
+        self._pending: dict[int, tuple[EmbodimentSpec, int]] = {}
+
+    def reset(self, slot: int, spec: EmbodimentSpec, env: gym.Env, seed: int) -> None:
+        self.policy.constraint(spec)  # fail at reset, not mid-episode, for an embodiment the model lacks
+        self._pending[slot] = (spec, seed)
+
+    def act(self, observations: Sequence[dict[str, Any]], slots: Sequence[int]) -> list[Action]:
+        for obs, slot in zip(observations, slots, strict=True):
+            if slot in self._pending:
+                spec, seed = self._pending.pop(slot)
+                self.policy.start(slot, spec, obs["instruction"], seed)
+        return self.policy.act(slots, [obs["rgb"] for obs in observations])

@@ -1,0 +1,240 @@
+"""The GEA model: a LLaVA-OneVision backbone, its text tokenizer and the multi-embodiment action tokenizer.
+
+Action vocabulary (paper, "GEA Architecture"): continuous actions are ``M`` residual-VQ codes
+mapped onto LLM token ids ``action_token_base + code`` (the paper: 30000-30511 of LLaVA-OV's
+vocabulary, "the least used tokens"); the tiny configs append the range after their BPE
+vocabulary. Discrete actions stay words. A checkpoint directory holds::
+
+    gea.json                 the GEAConfig
+    backbone/                LlavaOnevisionForConditionalGeneration.save_pretrained + the text tokenizer
+    action_tokenizer/        the residual-VQ tokenizer (safetensors + JSON)
+
+so ``from_pretrained`` loads it like any ``transformers`` checkpoint.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from PIL import Image
+from torch import nn
+
+from gea_agent.mllm.config import BackboneConfig, get_backbone_config, llava_onevision_config
+from gea_agent.mllm.prompt import IGNORE, PromptBuilder, TokenSequence, check_action_range_free
+from gea_agent.mllm.text import load_text_tokenizer, special_ids
+
+FORMAT = "gea-mllm/1"
+CONFIG_FILE = "gea.json"
+BACKBONE_DIR = "backbone"
+ACTION_TOKENIZER_DIR = "action_tokenizer"
+
+
+@dataclass(frozen=True)
+class GEAConfig:
+    backbone: BackboneConfig
+    context: int = 3  # observations in the model's context (paper, stage 1: c = 3)
+    action_token_base: int | None = None  # None: right after the text vocabulary
+    image_mean: tuple[float, float, float] = (0.5, 0.5, 0.5)  # SigLIP's normalisation
+    image_std: tuple[float, float, float] = (0.5, 0.5, 0.5)
+    loss_on: str = "all"  # "all" actions of a span or the "last"
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        data["format"] = FORMAT
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> GEAConfig:
+        if data.get("format") != FORMAT:
+            raise ValueError(f"a GEA checkpoint config has format {FORMAT!r}, got {data.get('format')!r}")
+        data = {k: v for k, v in data.items() if k != "format"}
+        data["backbone"] = BackboneConfig.from_dict(data["backbone"])
+        data["image_mean"], data["image_std"] = tuple(data["image_mean"]), tuple(data["image_std"])
+        return cls(**data)
+
+
+def _quiet_transformers() -> None:
+    """No per-file progress bars when a checkpoint of a few MB is read or written (they flood logs)."""
+    from transformers.utils import logging
+
+    logging.disable_progress_bar()
+
+
+def rebased(action_tokenizer: Any, base: int) -> Any:
+    """A view of ``action_tokenizer`` whose codes map to LLM ids from ``base`` (weights shared)."""
+    view = copy.copy(action_tokenizer)
+    view.config = replace(action_tokenizer.config, token_base=int(base))
+    return view
+
+
+class GEAModel(nn.Module):
+    """Backbone + tokenizers; :meth:`loss` for SFT, :class:`~gea_agent.mllm.policy.GEAPolicy` for acting."""
+
+    def __init__(self, backbone: nn.Module, text_tokenizer: Any, action_tokenizer: Any | None, config: GEAConfig):
+        super().__init__()
+        self.backbone = backbone
+        self.text_tokenizer = text_tokenizer
+        self.config = config
+        ids = special_ids(text_tokenizer)
+        self.pad_id, self.eos_id, self.video_id = ids["pad"], ids["eos"], ids["video"]
+        base = config.action_token_base if config.action_token_base is not None else len(text_tokenizer)
+        self.action_tokenizer = rebased(action_tokenizer, base) if action_tokenizer is not None else None
+        vocab = backbone.config.text_config.vocab_size
+        if self.action_tokenizer is not None and self.action_tokenizer.vocab_range.stop > vocab:
+            raise ValueError(f"action ids {self.action_tokenizer.vocab_range} exceed the LLM vocabulary ({vocab})")
+        self.prompts = PromptBuilder(text_tokenizer, self.action_tokenizer, config.backbone.tokens_per_frame,
+                                     self.video_id, self.eos_id)
+
+    # -- construction and persistence --------------------------------------------------------------
+    @classmethod
+    def build(cls, config: GEAConfig, text_tokenizer: Any, action_tokenizer: Any | None = None, seed: int = 0,
+              check_texts: Sequence[str] = ()) -> GEAModel:
+        """A randomly initialised model of ``config.backbone``'s size (the tiny configs train from scratch)."""
+        from transformers import LlavaOnevisionForConditionalGeneration
+
+        base = config.action_token_base if config.action_token_base is not None else len(text_tokenizer)
+        needed = len(text_tokenizer)
+        if action_tokenizer is not None:
+            action_range = rebased(action_tokenizer, base).vocab_range
+            needed = max(needed, action_range.stop)
+            check_action_range_free(text_tokenizer, check_texts, action_range)
+        vocab = -(-needed // 64) * 64  # a multiple of 64, friendlier to matmul kernels
+        ids = special_ids(text_tokenizer)
+        torch.manual_seed(seed)
+        hf_config = llava_onevision_config(config.backbone, vocab, ids["video"], ids["image"], ids["pad"])
+        backbone = LlavaOnevisionForConditionalGeneration(hf_config)
+        return cls(backbone, text_tokenizer, action_tokenizer, replace(config, action_token_base=base))
+
+    @classmethod
+    def from_backbone(cls, path: str | Path, action_tokenizer: Any | None, action_token_base: int = 30_000,
+                      context: int = 3, check_texts: Sequence[str] = (),
+                      dtype: torch.dtype = torch.float32) -> GEAModel:
+        """A pretrained LLaVA-OneVision checkpoint from a local directory (e.g. llava-onevision-qwen2-0.5b-ov-hf)."""
+        from transformers import LlavaOnevisionForConditionalGeneration
+
+        backbone = LlavaOnevisionForConditionalGeneration.from_pretrained(str(path), dtype=dtype)
+        text_tokenizer = load_text_tokenizer(path)
+        vision, text = backbone.config.vision_config, backbone.config.text_config
+        size = BackboneConfig(name=f"pretrained:{Path(path).name}", image_size=vision.image_size,
+                              patch_size=vision.patch_size, vision_hidden=vision.hidden_size,
+                              vision_layers=vision.num_hidden_layers, vision_heads=vision.num_attention_heads,
+                              vision_intermediate=vision.intermediate_size, text_hidden=text.hidden_size,
+                              text_layers=text.num_hidden_layers, text_heads=text.num_attention_heads,
+                              text_kv_heads=text.num_key_value_heads, text_intermediate=text.intermediate_size,
+                              max_position_embeddings=text.max_position_embeddings,
+                              tie_word_embeddings=bool(text.tie_word_embeddings))
+        if action_tokenizer is not None:
+            action_range = rebased(action_tokenizer, action_token_base).vocab_range
+            check_action_range_free(text_tokenizer, check_texts, action_range)
+        config = GEAConfig(backbone=size, context=context, action_token_base=action_token_base)
+        return cls(backbone, text_tokenizer, action_tokenizer, config)
+
+    def save(self, directory: str | Path, dtype: torch.dtype | None = None) -> Path:
+        """Write the checkpoint (``dtype``: store the backbone's weights in it, e.g. ``torch.bfloat16``)."""
+        _quiet_transformers()
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        backbone = self.backbone
+        if dtype is not None and dtype != next(backbone.parameters()).dtype:
+            backbone = copy.deepcopy(backbone).to(dtype)
+        backbone.save_pretrained(str(directory / BACKBONE_DIR))
+        self.text_tokenizer.save_pretrained(str(directory / BACKBONE_DIR))
+        if self.action_tokenizer is not None:
+            self.action_tokenizer.save(directory / ACTION_TOKENIZER_DIR)
+        (directory / CONFIG_FILE).write_text(json.dumps(self.config.to_dict(), indent=1, sort_keys=True))
+        return directory
+
+    @classmethod
+    def load(cls, directory: str | Path, dtype: torch.dtype = torch.float32) -> GEAModel:
+        from transformers import LlavaOnevisionForConditionalGeneration
+
+        from gea_agent.tokenizer import ActionTokenizer
+
+        _quiet_transformers()
+        directory = Path(directory)
+        if not (directory / CONFIG_FILE).is_file():
+            raise FileNotFoundError(f"{directory} is not a GEA checkpoint (no {CONFIG_FILE})")
+        config = GEAConfig.from_dict(json.loads((directory / CONFIG_FILE).read_text()))
+        backbone = LlavaOnevisionForConditionalGeneration.from_pretrained(str(directory / BACKBONE_DIR), dtype=dtype)
+        text_tokenizer = load_text_tokenizer(directory / BACKBONE_DIR)
+        action_dir = directory / ACTION_TOKENIZER_DIR
+        action_tokenizer = ActionTokenizer.load(action_dir) if action_dir.is_dir() else None
+        return cls(backbone, text_tokenizer, action_tokenizer, config)
+
+    @staticmethod
+    def build_config(name: str, **changes: Any) -> GEAConfig:
+        return GEAConfig(backbone=get_backbone_config(name), **changes)
+
+    # -- inputs --------------------------------------------------------------------------------------
+    @property
+    def device(self) -> torch.device:
+        return next(self.backbone.parameters()).device
+
+    def pixels(self, frames: Sequence[np.ndarray] | np.ndarray) -> torch.Tensor:
+        """uint8 ``(H, W, 3)`` frames -> ``(N, 1, 3, S, S)`` normalised one-frame "videos"."""
+        size = self.config.backbone.image_size
+        mean = np.asarray(self.config.image_mean, np.float32)
+        std = np.asarray(self.config.image_std, np.float32)
+        out = np.empty((len(frames), 1, 3, size, size), np.float32)
+        for k, frame in enumerate(frames):
+            frame = np.asarray(frame)
+            if frame.shape[:2] != (size, size):
+                frame = np.asarray(Image.fromarray(frame).resize((size, size), Image.BILINEAR))
+            out[k, 0] = ((frame.astype(np.float32) / 255.0 - mean) / std).transpose(2, 0, 1)
+        return torch.from_numpy(out)
+
+    def collate(self, sequences: Sequence[TokenSequence], frames: Sequence[np.ndarray | torch.Tensor],
+                pad_left: bool = False) -> dict[str, torch.Tensor]:
+        """Pad ``sequences`` into a batch; ``frames`` are all their frames in order (arrays or :meth:`pixels`)."""
+        length = max(len(s.input_ids) for s in sequences)
+        ids = torch.full((len(sequences), length), self.pad_id, dtype=torch.long)
+        labels = torch.full_like(ids, IGNORE)
+        mask = torch.zeros_like(ids)
+        for row, seq in enumerate(sequences):
+            n = len(seq.input_ids)
+            cols = slice(length - n, length) if pad_left else slice(0, n)
+            ids[row, cols] = torch.tensor(seq.input_ids)
+            labels[row, cols] = torch.tensor(seq.labels)
+            mask[row, cols] = 1
+        pixels = [f if isinstance(f, torch.Tensor) else self.pixels([f])[0] for f in frames]
+        batch = dict(input_ids=ids, labels=labels, attention_mask=mask,
+                     position_ids=(mask.cumsum(1) - 1).clamp(min=0))
+        if pixels:
+            batch["pixel_values_videos"] = torch.stack(pixels)
+        return batch
+
+    def example(self, spec: Any, instruction: str, frames: np.ndarray, actions: Any) -> TokenSequence:
+        return self.prompts.build(spec, instruction, len(frames), actions, loss_on=self.config.loss_on)
+
+    # -- training --------------------------------------------------------------------------------------
+    def hidden_states(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        inputs = {k: v.to(self.device) for k, v in batch.items() if k != "labels"}
+        if "pixel_values_videos" in inputs:
+            inputs["pixel_values_videos"] = inputs["pixel_values_videos"].to(next(self.backbone.parameters()).dtype)
+        return self.backbone.model(**inputs).last_hidden_state
+
+    def token_losses(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Cross-entropy of every supervised (action) token and the batch row it belongs to.
+
+        Logits are computed only where there is a label: the LM head over the whole vocabulary at
+        every position would cost ~4x the rest of a tiny model's step.
+        """
+        hidden = self.hidden_states(batch)[:, :-1]
+        targets = batch["labels"][:, 1:].to(hidden.device)
+        where = targets != IGNORE
+        logits = self.backbone.lm_head(hidden[where]).float()
+        losses = nn.functional.cross_entropy(logits, targets[where], reduction="none")
+        rows = torch.nonzero(where, as_tuple=True)[0]
+        return losses, rows
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        losses, _ = self.token_losses(batch)
+        return losses.mean()

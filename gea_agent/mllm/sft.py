@@ -1,0 +1,337 @@
+"""``gea-sft``: stage 1 of GEA, supervised finetuning on multi-domain expert episodes.
+
+Appendix "SFT Training Additional Details": AdamW, linear warm-up over the first 10% of updates
+then cosine decay, context ``c = 3``, loss on action tokens only, datasets weighted equally
+(with the paper's up-weights available). The run is ``accelerate``-driven, so the same command
+runs on CPU, one GPU (bf16) or a multi-GPU node (``accelerate launch -m gea_agent.mllm.sft``).
+
+Example (the embedded tiny model; see docs/gea.md for the measured run)::
+
+    gea-sft --data runs/data/babyai-train-64 runs/data/metaworld-train-64 \\
+        --val-data runs/data/babyai-heldout-64 runs/data/metaworld-heldout-64 \\
+        --action-tokenizer runs/tokenizer/metaworld-small --backbone tiny --steps 3000 --out runs/gea/tiny
+
+The output directory is a GEA checkpoint (``--agent gea:DIR``) plus ``train_state/`` (optimizer,
+scheduler, step) and ``train_log.jsonl``. Sample ``i`` of the stream is a pure function of
+``(seed, i)``, so an interrupted run resumes exactly where its last checkpoint stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from gea_agent.data import open_source
+from gea_agent.data.sampler import Span, SpanSampler
+from gea_agent.mllm.model import GEAModel
+from gea_agent.mllm.prompt import prompt_text
+from gea_agent.mllm.text import train_bpe_tokenizer
+
+STATE_DIR = "train_state"
+RUN_FILE = "run.json"
+LOG_FILE = "train_log.jsonl"
+
+
+@dataclass
+class SFTConfig:
+    data: list[str]
+    out: str
+    val_data: list[str] = field(default_factory=list)
+    action_tokenizer: str | None = None
+    backbone: str = "tiny"  # a config name of gea_agent.mllm.config, or a local LLaVA-OV checkpoint directory
+    steps: int = 1000
+    batch_size: int = 8
+    grad_accum: int = 1
+    lr: float = 1e-3
+    weight_decay: float = 0.01
+    warmup_fraction: float = 0.1
+    max_grad_norm: float = 1.0
+    context: int = 3
+    weights: str | None = None  # "paper" or "name=w,name=w"
+    span_mode: str = "every_target"
+    seed: int = 0
+    text_vocab: int = 2048
+    image_size: int | None = None  # override the backbone config's (tiny configs only)
+    patch_size: int | None = None
+    save_every: int = 500
+    val_every: int = 500
+    val_samples: int = 256
+    log_every: int = 50
+    save_dtype: str = "float32"
+
+    def identity(self) -> dict[str, Any]:
+        """What must match to resume into ``out`` (the step budget and logging cadence may change)."""
+        data = asdict(self)
+        for key in ("steps", "save_every", "val_every", "log_every", "out", "save_dtype"):
+            data.pop(key)
+        return data
+
+
+def lr_factor(step: int, total: int, warmup_fraction: float) -> float:
+    warmup = max(1, int(total * warmup_fraction))
+    if step < warmup:
+        return (step + 1) / warmup
+    progress = (step - warmup) / max(1, total - warmup)
+    return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+
+def parse_weights(text: str | None) -> dict[str, float] | str | None:
+    if text in (None, "", "paper"):
+        return text or None
+    weights = {}
+    for item in text.split(","):
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"--weights wants 'paper' or name=weight,..., got {item!r}")
+        weights[name.strip()] = float(value)
+    return weights
+
+
+def open_sources(paths: Sequence[str]) -> dict[str, Any]:
+    sources = {}
+    for path in paths:
+        source = open_source(path)
+        if source.name in sources:
+            raise ValueError(f"two datasets are both named {source.name!r} ({path}); pass each benchmark once")
+        sources[source.name] = source
+    return sources
+
+
+def tokenizer_corpus(sources: dict[str, Any]) -> list[str]:
+    """Every prompt the model will read in training, and every text action: the BPE's training texts."""
+    texts = []
+    for source in sources.values():
+        specs = {ref.task: source.spec_of(ref) for ref in source.refs}
+        for ref in source.refs:
+            texts.append(prompt_text(specs[ref.task], ref.instruction))
+        for spec in specs.values():
+            texts.extend(spec.text_actions)
+    return texts
+
+
+def build_model(config: SFTConfig, sources: dict[str, Any]) -> GEAModel:
+    from gea_agent.tokenizer import ActionTokenizer
+
+    action_tokenizer = ActionTokenizer.load(config.action_tokenizer) if config.action_tokenizer else None
+    corpus = tokenizer_corpus(sources)
+    if Path(config.backbone).is_dir():
+        return GEAModel.from_backbone(config.backbone, action_tokenizer, context=config.context, check_texts=corpus)
+    text_tokenizer = train_bpe_tokenizer(corpus, vocab_size=config.text_vocab)
+    model_config = GEAModel.build_config(config.backbone, context=config.context,
+                                         info={"trained_on": sorted(sources)})
+    model_config = replace(model_config, backbone=model_config.backbone.with_(
+        image_size=config.image_size, patch_size=config.patch_size))
+    return GEAModel.build(model_config, text_tokenizer, action_tokenizer, seed=config.seed, check_texts=corpus)
+
+
+def make_batch(model: GEAModel, spans: Sequence[Span]) -> tuple[dict[str, torch.Tensor], list[str]]:
+    sequences, frames = [], []
+    for span in spans:
+        sequences.append(model.example(span.spec, span.instruction, span.frames, span.actions))
+        frames.extend(span.frames)
+    return model.collate(sequences, frames), [span.dataset for span in spans]
+
+
+def per_dataset(losses: torch.Tensor, rows: torch.Tensor, datasets: Sequence[str]) -> dict[str, list[float]]:
+    """Mean action-token loss of each sample, grouped by dataset."""
+    out: dict[str, list[float]] = defaultdict(list)
+    for row, name in enumerate(datasets):
+        values = losses[rows == row]
+        if len(values):
+            out[name].append(float(values.mean()))
+    return out
+
+
+@torch.no_grad()
+def validate(model: GEAModel, sampler: SpanSampler, samples: int, batch_size: int) -> dict[str, float]:
+    model.eval()
+    grouped: dict[str, list[float]] = defaultdict(list)
+    for first in range(0, samples, batch_size):
+        spans = [sampler.sample(i) for i in range(first, min(first + batch_size, samples))]
+        batch, names = make_batch(model, spans)
+        losses, rows = model.token_losses(batch)
+        for name, values in per_dataset(losses, rows, names).items():
+            grouped[name].extend(values)
+    model.train()
+    result = {f"val_loss/{k}": sum(v) / len(v) for k, v in sorted(grouped.items())}
+    result["val_loss"] = sum(result.values()) / max(1, len(result))
+    return result
+
+
+def save_checkpoint(accelerator: Any, model: GEAModel, optimizer: Any, scheduler: Any, step: int,
+                    config: SFTConfig) -> None:
+    """The checkpoint (a complete GEA model) and the trainer state, each written then renamed."""
+    out = Path(config.out)
+    if not accelerator.is_main_process:
+        return
+    unwrapped = accelerator.unwrap_model(model)
+    tmp = out / f".tmp-{step}"
+    unwrapped.save(tmp, dtype=getattr(torch, config.save_dtype))
+    state = tmp / STATE_DIR
+    state.mkdir()
+    torch.save({"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "step": step,
+                "torch_rng": torch.get_rng_state()}, state / "state.pt")
+    for item in tmp.iterdir():  # replace the previous checkpoint's files one by one
+        target = out / item.name
+        if target.exists():
+            backup = out / f".old-{item.name}"
+            target.rename(backup)
+            item.rename(target)
+            _remove(backup)
+        else:
+            item.rename(target)
+    tmp.rmdir()
+
+
+def truncate_log(path: Path, step: int) -> None:
+    """Drop log entries after ``step`` (steps an interrupted run did past its last checkpoint are redone)."""
+    if path.exists():
+        kept = [line for line in path.read_text().splitlines() if line.strip() and json.loads(line)["step"] <= step]
+        path.write_text("".join(line + "\n" for line in kept))
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir():
+        for child in path.iterdir():
+            _remove(child)
+        path.rmdir()
+    else:
+        path.unlink()
+
+
+def train(config: SFTConfig, log: Any = print) -> Path:
+    from accelerate import Accelerator
+
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    run_file = out / RUN_FILE
+    if run_file.exists():
+        previous = json.loads(run_file.read_text())
+        if previous["identity"] != config.identity():
+            changed = sorted(k for k in config.identity() if previous["identity"].get(k) != config.identity()[k])
+            raise ValueError(f"{out} holds a run with other settings ({changed}); use another --out")
+    run_file.write_text(json.dumps({"identity": config.identity(), "config": asdict(config)}, indent=1))
+
+    accelerator = Accelerator(gradient_accumulation_steps=config.grad_accum, cpu=not torch.cuda.is_available(),
+                              mixed_precision="bf16" if torch.cuda.is_available() else "no")
+    sources = open_sources(config.data)
+    resume = (out / STATE_DIR / "state.pt").is_file()
+    if resume:
+        model = GEAModel.load(out)
+    else:
+        model = build_model(config, sources)
+    sampler = SpanSampler(sources, weights=parse_weights(config.weights), context=config.context, seed=config.seed,
+                          mode=config.span_mode)
+    val_sampler = (SpanSampler(open_sources(config.val_data), context=config.context, seed=config.seed + 1,
+                               mode=config.span_mode) if config.val_data else None)
+    decay = [p for n, p in model.named_parameters() if p.ndim >= 2 and "embed" not in n]
+    no_decay = [p for n, p in model.named_parameters() if p.ndim < 2 or "embed" in n]
+    optimizer = torch.optim.AdamW([{"params": decay, "weight_decay": config.weight_decay},
+                                   {"params": no_decay, "weight_decay": 0.0}], lr=config.lr)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda s: lr_factor(s, config.steps, config.warmup_fraction))
+    step = 0
+    if resume:
+        state = torch.load(out / STATE_DIR / "state.pt", weights_only=False)
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        step = int(state["step"])
+        torch.set_rng_state(state["torch_rng"])
+        log(f"resuming {out} at step {step}")
+        truncate_log(out / LOG_FILE, step)
+    model, optimizer, scheduler = accelerator.prepare(model, optimizer, scheduler)
+    unwrapped = accelerator.unwrap_model(model)
+    params = sum(p.numel() for p in unwrapped.parameters())
+    log(f"GEA {unwrapped.config.backbone.name}: {params / 1e6:.2f}M parameters, datasets {sampler.weights}")
+
+    per_step = config.batch_size * config.grad_accum * accelerator.num_processes
+    window: dict[str, list[float]] = defaultdict(list)
+    t0, samples_done = time.perf_counter(), 0
+    model.train()
+    with (out / LOG_FILE).open("a") as log_file:
+        while step < config.steps:
+            for micro in range(config.grad_accum):
+                rank = micro * accelerator.num_processes + accelerator.process_index
+                first = step * per_step + rank * config.batch_size
+                spans = [sampler.sample(i) for i in range(first, first + config.batch_size)]
+                batch, names = make_batch(unwrapped, spans)
+                with accelerator.accumulate(model):
+                    losses, rows = unwrapped.token_losses(batch)
+                    accelerator.backward(losses.mean())
+                    if accelerator.sync_gradients:
+                        accelerator.clip_grad_norm_(model.parameters(), config.max_grad_norm)
+                    optimizer.step()  # the prepared optimizer and scheduler skip non-sync micro-steps
+                    scheduler.step()
+                    optimizer.zero_grad()
+                for name, values in per_dataset(losses.detach(), rows, names).items():
+                    window[name].extend(values)
+                samples_done += len(spans)
+            step += 1
+            entry: dict[str, Any] = {}
+            if step % config.log_every == 0 or step == config.steps:
+                elapsed = time.perf_counter() - t0
+                entry.update({f"loss/{k}": sum(v) / len(v) for k, v in sorted(window.items())})
+                entry["loss"] = sum(entry.values()) / max(1, len(entry))
+                entry.update(lr=scheduler.get_last_lr()[0], samples_per_s=samples_done / elapsed)
+                window.clear()
+            if val_sampler is not None and (step % config.val_every == 0 or step == config.steps):
+                entry.update(validate(unwrapped, val_sampler, config.val_samples, config.batch_size))
+            if entry and accelerator.is_main_process:
+                entry = {"step": step, "elapsed_s": round(time.perf_counter() - t0, 1), **entry}
+                log_file.write(json.dumps(entry) + "\n")
+                log_file.flush()
+                log(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in entry.items()))
+            if step % config.save_every == 0 or step == config.steps:
+                save_checkpoint(accelerator, unwrapped, optimizer, scheduler, step, config)
+    return out
+
+
+def parse_args(argv: list[str] | None) -> SFTConfig:
+    defaults = SFTConfig(data=[], out="")
+    parser = argparse.ArgumentParser(prog="gea-sft", description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data", nargs="+", required=True, help="training dataset directories (gea-collect, "
+                        "RLDS export or LeRobot layouts)")
+    parser.add_argument("--val-data", nargs="*", default=[], help="held-out episodes for the validation loss")
+    parser.add_argument("--out", required=True, help="checkpoint directory (an existing run is resumed)")
+    parser.add_argument("--action-tokenizer", help="residual-VQ tokenizer directory (needed for continuous actions)")
+    parser.add_argument("--backbone", default=defaults.backbone,
+                        help="config name (test, tiny, llava-ov-0.5b) or a local LLaVA-OneVision checkpoint dir")
+    for name in ("steps", "batch_size", "grad_accum", "context", "seed", "text_vocab", "save_every", "val_every",
+                 "val_samples", "log_every", "image_size", "patch_size"):
+        parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=getattr(defaults, name))
+    for name in ("lr", "weight_decay", "warmup_fraction", "max_grad_norm"):
+        parser.add_argument(f"--{name.replace('_', '-')}", type=float, default=getattr(defaults, name))
+    parser.add_argument("--weights", help="dataset weights: 'paper' or name=w,... (default: equal)")
+    parser.add_argument("--span-mode", choices=["paper", "every_target"], default=defaults.span_mode)
+    parser.add_argument("--save-dtype", choices=["float32", "bfloat16", "float16"], default=defaults.save_dtype)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on small shared CPUs)")
+    args = vars(parser.parse_args(argv))
+    torch.set_num_threads(args.pop("threads"))
+    return SFTConfig(**args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
+    try:
+        config = parse_args(argv)
+        train(config)
+    except (ValueError, FileNotFoundError, KeyError) as err:
+        print(f"gea-sft: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# Reproduces the embedded tiny GEA (checkpoints/gea-tiny) and the numbers of docs/gea.md on a 2-core
+# CPU: expert data, the action tokenizer, SFT on BabyAI + Meta-World and on each domain alone (same
+# budget: the paper's "Impact of Multi-Domain Data" ablation, small), then leaderboard runs on the
+# test splits. Each step resumes if interrupted (gea-collect, gea-sft and gea-leaderboard all do).
+# Wall time measured here: see docs/gea.md.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BIN=.venv/bin
+export MUJOCO_GL=${MUJOCO_GL:-egl}
+STAGE=${1:-all}
+
+if [[ $STAGE == all || $STAGE == data ]]; then
+  $BIN/gea-collect --benchmark babyai --split train --episodes 60 --render-size 64 --workers 1 --out runs/data/babyai-train-64 --quiet
+  $BIN/gea-collect --benchmark babyai --split train --episodes 5 --render-size 64 --workers 1 --seed 1 --out runs/data/babyai-heldout-64 --quiet
+  $BIN/gea-collect --benchmark metaworld --split train --episodes 10 --render-size 64 --workers 2 --out runs/data/metaworld-train-64 --quiet
+  $BIN/gea-collect --benchmark metaworld --split train --episodes 3 --render-size 64 --workers 2 --seed 1 --out runs/data/metaworld-heldout-64 --quiet
+  $BIN/python -m gea_agent.tokenizer.train --data runs/data/metaworld-train-64 --config compact --out runs/tokenizer/metaworld-compact --threads 1
+fi
+
+COMMON=(--action-tokenizer runs/tokenizer/metaworld-compact --backbone tiny --steps 4000 --batch-size 8 --lr 1e-3
+        --log-every 100 --val-every 1000 --val-samples 256 --save-every 500)
+if [[ $STAGE == all || $STAGE == train ]]; then
+  $BIN/gea-sft --data runs/data/babyai-train-64 runs/data/metaworld-train-64 \
+    --val-data runs/data/babyai-heldout-64 runs/data/metaworld-heldout-64 "${COMMON[@]}" --out runs/gea/tiny-multi
+  $BIN/gea-sft --data runs/data/babyai-train-64 --val-data runs/data/babyai-heldout-64 "${COMMON[@]}" --out runs/gea/tiny-babyai
+  $BIN/gea-sft --data runs/data/metaworld-train-64 --val-data runs/data/metaworld-heldout-64 "${COMMON[@]}" --out runs/gea/tiny-metaworld
+fi
+
+# Meta-World: ten of the 45 tasks (a full 45 x 5 sweep of a failing agent is ~500 steps an episode).
+MW_TASKS=reach,push,pick-place,door-open,drawer-open,drawer-close,button-press,button-press-topdown,window-open,plate-slide
+EVAL=(--workers 1 --batch-size 8 --video-episodes 0)
+if [[ $STAGE == all || $STAGE == eval ]]; then
+  for run in multi babyai; do
+    $BIN/gea-leaderboard run --agent gea:runs/gea/tiny-$run --label "GEA tiny ($run)" --benchmarks babyai \
+      --episodes 10 "${EVAL[@]}" --out runs/lb/gea-tiny-$run-babyai
+  done
+  for run in multi metaworld; do
+    $BIN/gea-leaderboard run --agent gea:runs/gea/tiny-$run --label "GEA tiny ($run)" --benchmarks metaworld \
+      --tasks $MW_TASKS --episodes 3 "${EVAL[@]}" --out runs/lb/gea-tiny-$run-metaworld
+  done
+  for agent in expert random; do
+    $BIN/gea-leaderboard run --agent $agent --benchmarks babyai --episodes 10 "${EVAL[@]}" --out runs/lb/$agent-babyai
+    $BIN/gea-leaderboard run --agent $agent --benchmarks metaworld --tasks $MW_TASKS --episodes 3 "${EVAL[@]}" \
+      --out runs/lb/$agent-metaworld
+  done
+  $BIN/gea-leaderboard compare runs/lb/expert-babyai runs/lb/gea-tiny-multi-babyai runs/lb/gea-tiny-babyai-babyai \
+    runs/lb/random-babyai --out runs/lb/compare-babyai
+  $BIN/gea-leaderboard compare runs/lb/expert-metaworld runs/lb/gea-tiny-multi-metaworld \
+    runs/lb/gea-tiny-metaworld-metaworld runs/lb/random-metaworld --out runs/lb/compare-metaworld
+fi
