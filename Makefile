@@ -1,5 +1,6 @@
 # GEA Suite: `make setup` installs everything (venv at .venv/, Debian packages for headless
-# rendering), `make test` runs the default test suite, `make demo` runs the smoke leaderboard.
+# rendering), `make test` runs the default test suite, `make demo` runs the smoke leaderboard
+# (expert, the embedded tiny GEA of checkpoints/gea-tiny, random).
 VENV ?= .venv
 PY := $(VENV)/bin/python
 EXTRAS ?= all,dev
@@ -30,7 +31,9 @@ lint:
 demo:
 	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent expert --suite smoke --out runs/smoke-expert
 	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent random --suite smoke --out runs/smoke-random
-	$(VENV)/bin/gea-leaderboard compare runs/smoke-expert runs/smoke-random --out runs/smoke-compare
+	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent gea:checkpoints/gea-tiny --label "GEA tiny" --suite smoke \
+		--batch-size 2 --out runs/smoke-gea
+	$(VENV)/bin/gea-leaderboard compare runs/smoke-expert runs/smoke-gea runs/smoke-random --out runs/smoke-compare
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

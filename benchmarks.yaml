@@ -261,6 +261,132 @@ benchmarks:
       cheetah-run: {}
       ball_in_cup-catch: {}
 
+  miniwob:
+    name: MiniWoB
+    entry_point: gea_envs.domains.miniwob:MiniWoBEnv
+    extra: miniwob
+    category: UI Control
+    generalisation: instructions, page layouts
+    render_size: 160          # the 160x210 task screenshot resized square (the paper squares AndroidControl)
+    episodes: 20
+    max_steps: 20             # the DOM experts need at most 12; MiniWoB's 10 s wall-clock timer is off
+    splits:                   # MiniWoB seeds Math.random per episode: new utterances and layouts
+      train: [0, 1073741824]
+      test: [1073741824, 2147483648]
+    # paper: AndroidControl (offline per-step accuracy, 1,540 test episodes), the task MiniWoB++
+    # stands in for; `gea-leaderboard step-accuracy` scores that metric, `run` the live success.
+    paper:
+      gea: 57.3
+      num_tasks: "35*"
+      prior_work:
+        - {score: 45.0, method: GPT-4o+SoM, kind: generalist, source: "GEA paper, Table 1: Set-of-Mark prompting (Yang et al. 2023) with Ferret-UI marks, same step-accuracy criteria"}
+    tasks:   # not in the paper; DOM experts in gea_envs/domains/miniwob.py (docs/miniwob.md)
+      click-test: {}
+      click-test-2: {}
+      click-button: {}
+      click-button-sequence: {}
+      click-link: {}
+      click-dialog: {}
+      click-dialog-2: {}
+      click-tab: {}
+      click-widget: {}
+      click-option: {}
+      click-checkboxes: {}
+      click-collapsible: {}
+      focus-text: {}
+      focus-text-2: {}
+      enter-text: {}
+      enter-text-2: {}
+      enter-text-dynamic: {}
+      enter-password: {}
+      login-user: {}
+      simple-arithmetic: {}
+      use-autocomplete: {}
+      choose-list: {}
+
+  maniskill:
+    name: ManiSkill
+    entry_point: gea_envs.domains.maniskill:ManiSkillEnv
+    extra: maniskill
+    category: Manipulation
+    generalisation: object positions
+    render_size: 128          # ManiSkill's own base_camera size (the paper gives none for ManiSkill)
+    episodes: 100             # paper: "Each of the 5 tasks are evaluated for 100 episodes each"
+    # ManiSkill2's standard 200-step limit (the paper uses its evaluation settings); ManiSkill 3's
+    # own limits (50 for the cube tasks) are shorter than its motion planner's solutions (60-180).
+    max_steps: 200
+    splits:
+      train: [0, 1073741824]
+      test: [1073741824, 2147483648]
+    paper:
+      gea: 13.6
+      num_tasks: "5"
+      prior_work:
+        - {score: 6.5, method: IL, kind: specialist, source: "Gu et al. 2023, ManiSkill2, Table 2 (RGBD, one policy per task)"}
+        - {score: 47.8, method: IL+PPO, kind: specialist, source: "Gu et al. 2023, ManiSkill2, Table 3 (DAPG+PPO, RGBD, one policy per task)"}
+    tasks:   # paper: the ManiSkill breakdown table
+      StackCube: {paper: 4.0}
+      PegInsertionSide: {paper: 0.0}
+      PlugCharger: {paper: 0.0}
+      PushCube: {paper: 52.0}
+      PickCube: {paper: 12.0}
+
+  playtable:
+    name: PlayTable
+    entry_point: gea_envs.domains.playtable:PlayTableEnv
+    extra: playtable
+    category: Manipulation
+    generalisation: instructions, background (scene D)
+    render_size: 200          # paper: 200x200 static-camera RGB
+    episodes: 10              # paper: CALVIN's 1000 evaluation episodes over unequally represented tasks
+    max_steps: 240            # 8 s at 30 Hz control
+    # A CALVIN-style re-creation in pybullet, not CALVIN: train seeds are scenes A, B, C (sim seed
+    # mod 3) with the training phrasings; test seeds are scene D with unseen phrasings (ABC -> D).
+    splits:
+      train: [0, 1073741824]
+      test: [1073741824, 2147483648]
+    paper:                    # the paper's numbers are on CALVIN itself, not on this re-creation
+      gea: 90.0
+      num_tasks: "34*"
+      prior_work:
+        - {score: 82.4, method: MLLM+IL, kind: specialist, source: "Li et al. 2023, RoboFlamingo (Vision-language foundation models as effective robot imitators)"}
+        - {score: 92.2, method: IL+pointcloud, kind: specialist, source: "Ke et al. 2024, 3D Diffuser Actor (depth cameras, key poses)", comparable: false}
+    tasks:   # CALVIN's 34 tasks; paper: the CALVIN breakdown table (it lists 27 of them)
+      open-drawer: {paper: 100.0}
+      close-drawer: {paper: 100.0}
+      move-slider-left: {paper: 100.0}
+      move-slider-right: {paper: 95.4}
+      turn-on-lightbulb: {paper: 97.6}
+      turn-off-lightbulb: {paper: 97.1}
+      turn-on-led: {paper: 96.4}
+      turn-off-led: {paper: 87.0}
+      rotate-red-block-left: {paper: 95.5}
+      rotate-red-block-right: {paper: 69.0}
+      rotate-blue-block-left: {paper: 95.8}
+      rotate-blue-block-right: {paper: 78.6}
+      rotate-pink-block-left: {paper: 100.0}
+      rotate-pink-block-right: {paper: 93.5}
+      push-red-block-left: {paper: 85.7}
+      push-red-block-right: {paper: 31.0}
+      push-blue-block-left: {paper: 88.6}
+      push-blue-block-right: {paper: 65.2}
+      push-pink-block-left: {paper: 87.1}
+      push-pink-block-right: {paper: 100.0}
+      lift-red-block-table: {paper: 83.3}
+      lift-red-block-slider: {paper: 73.1}
+      lift-red-block-drawer: {}
+      lift-blue-block-table: {paper: 100.0}
+      lift-blue-block-slider: {paper: 63.3}
+      lift-blue-block-drawer: {}
+      lift-pink-block-table: {paper: 100.0}
+      lift-pink-block-slider: {paper: 96.0}
+      lift-pink-block-drawer: {}
+      place-in-slider: {}
+      place-in-drawer: {}
+      push-into-drawer: {paper: 86.7}
+      stack-block: {}
+      unstack-block: {}
+
 suites:
   smoke:
     description: a few tasks of each benchmark, small enough for a few minutes on 2 CPU cores

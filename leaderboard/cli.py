@@ -7,6 +7,7 @@ Examples::
         --workers 2 --seed 0 --out runs/random
     gea-leaderboard table runs/smoke-expert
     gea-leaderboard compare runs/smoke-expert runs/smoke-random --out runs/compare
+    gea-leaderboard step-accuracy --agent random --dataset data/miniwob-test --out runs/miniwob-steps-random
 """
 
 from __future__ import annotations
@@ -89,6 +90,17 @@ def build_parser() -> argparse.ArgumentParser:
     compare = commands.add_parser("compare", help="several runs side by side")
     compare.add_argument("run_dirs", type=Path, nargs="+")
     compare.add_argument("--out", type=Path, help="write tables/plot/HTML here (default: print Markdown)")
+
+    steps = commands.add_parser("step-accuracy", help="offline per-step accuracy against recorded UI trajectories "
+                                "(the paper's AndroidControl metric)")
+    steps.add_argument("--agent", required=True, help="expert | random | module.path:Factory | ...")
+    steps.add_argument("--dataset", required=True, type=Path, help="gea-collect directory or AndroidControl export")
+    steps.add_argument("--layout", choices=("auto", "gea", "androidcontrol"), default="auto")
+    steps.add_argument("--tolerance", type=_non_negative_int, default=5, help="tap tolerance in patches (paper: 5)")
+    steps.add_argument("--episodes", type=_positive_int, help="at most this many episodes per task")
+    steps.add_argument("--live", action="store_true",
+                       help="replay recorded miniwob episodes in the simulator (needed by the DOM expert)")
+    steps.add_argument("--out", type=Path, help="write step_accuracy.json and step_accuracy.md here")
     return parser
 
 
@@ -265,8 +277,21 @@ def command_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def command_step_accuracy(args: argparse.Namespace) -> int:
+    from leaderboard.step_accuracy import evaluate
+
+    make_agent(args.agent)  # fail before any data is read
+    report = evaluate(args.agent, args.dataset, tolerance=args.tolerance, live=args.live,
+                      max_episodes=args.episodes, layout=args.layout)
+    if args.out:
+        paths = report.write(args.out)
+        print(f"results: {paths['json']}\n")
+    print(report.to_markdown())
+    return 0
+
+
 COMMANDS = {"run": command_run, "ls": command_ls, "validate": command_validate, "table": command_table,
-            "compare": command_compare}
+            "compare": command_compare, "step-accuracy": command_step_accuracy}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,208 @@
+"""ManiSkill 3 on the common interface: camera frames, joint-position actions, seeds, the planner expert.
+
+SAPIEN renders through Vulkan (Mesa >= 25 lavapipe without a GPU: scripts/install-system-deps.sh).
+The first env of a process takes ~10 s (renderer start-up) and RGB steps run at ~10-15/s on CPU,
+so the default tests share one PushCube env and run one short expert episode; the sweeps over
+every task are marked slow.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import gea_envs
+from gea_envs import EmbodimentSpec, InvalidActionError, spec_of
+
+pytest.importorskip("mani_skill", reason="needs the maniskill extra")
+pytest.importorskip("mplib", reason="needs the maniskill extra")
+from gea_envs.domains import maniskill as ms  # noqa: E402
+
+PUSH = "gea/ManiSkill-PushCube-v0"
+BENCH = gea_envs.benchmark_config("maniskill")
+TRAIN, TEST = BENCH.splits["train"], BENCH.splits["test"]
+NO_VULKAN = "found no usable Vulkan device"
+
+# Per-task floor of the slow expert sweep (5 test-split episodes per task, default 0.8). The
+# planner itself fails on part of PegInsertionSide and PlugCharger (7/10 and 2-4/10 on test seeds
+# with the leaderboard); the sweep's main check is that every replay ends as its plan did.
+KNOWN_EXPERT_SHORTFALLS: dict[str, float] = {"PegInsertionSide": 0.2, "PlugCharger": 0.2}
+
+
+def make_or_skip(make, env_id: str, **kwargs) -> gym.Env:
+    """Build a ManiSkill env; without Vulkan skip, naming the extra's set-up (so CI=true fails)."""
+    try:
+        return make(env_id, **kwargs)
+    except RuntimeError as err:
+        if NO_VULKAN in str(err):
+            pytest.skip(f"the maniskill extra needs Vulkan (run scripts/install-system-deps.sh): {err}")
+        raise
+
+
+@pytest.fixture(scope="module")
+def push(make_module_env) -> gym.Env:
+    """One shared PushCube env (test split, rgb_array render mode); every test resets it itself."""
+    return make_or_skip(make_module_env, PUSH, render_mode="rgb_array")
+
+
+def run_check_env(env: gym.Env) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the checker's warnings are failures here
+        check_env(env.unwrapped)
+
+
+def test_tasks_match_benchmarks_yaml():
+    assert list(BENCH.tasks) == list(ms.TASKS)
+    assert list(ms.TASKS) == ["StackCube", "PegInsertionSide", "PlugCharger", "PushCube", "PickCube"]
+    assert len({t.instruction for t in ms.TASKS.values()}) == 5
+    assert gym.spec(PUSH).max_episode_steps == 200
+
+
+def test_check_env_passes_on_push_cube(push):
+    run_check_env(push)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", list(ms.TASKS))
+def test_check_env_passes_on_every_task(make_env, task):
+    run_check_env(make_or_skip(make_env, f"gea/ManiSkill-{task}-v0", render_mode="rgb_array"))
+
+
+# -- observations -----------------------------------------------------------------------------
+def test_observation_is_the_base_camera_image_and_the_instruction(push):
+    obs, _ = push.reset(seed=0)
+    assert obs in push.observation_space
+    assert obs["rgb"].shape == (128, 128, 3) and obs["rgb"].dtype == np.uint8
+    assert obs["rgb"].std() > 10  # a rendered scene, not a black buffer
+    assert obs["instruction"] == ms.TASKS["PushCube"].instruction == "push the blue cube onto the red and white target"
+    np.testing.assert_array_equal(push.render(), obs["rgb"])
+
+
+def test_render_size_is_rendered_natively(make_env):
+    env = make_or_skip(make_env, PUSH, render_size=(48, 64))
+    obs, _ = env.reset(seed=0)
+    assert obs["rgb"].shape == (48, 64, 3) and obs in env.observation_space
+
+
+def test_moving_the_arm_changes_the_frame(push):
+    obs0, _ = push.reset(seed=0)
+    action = np.zeros(8, dtype=np.float32)  # every joint to the middle of its range
+    for _ in range(5):
+        obs, *_ = push.step(action)
+    assert not np.array_equal(obs0["rgb"], obs["rgb"])
+
+
+# -- spec and actions -------------------------------------------------------------------------
+def test_spec_is_the_panda_in_joint_position_mode(push):
+    spec = spec_of(push)
+    assert isinstance(spec, EmbodimentSpec) and EmbodimentSpec.from_dict(spec.to_dict()) == spec
+    assert (spec.benchmark, spec.task, spec.embodiment) == ("maniskill", "PushCube", "Franka Panda arm")
+    assert (spec.action_type, spec.action_dim, spec.action_low, spec.action_high) == ("continuous", 8, -1.0, 1.0)
+    assert "pd_joint_pos" in spec.control and "base_camera" in spec.camera
+    assert push.unwrapped.sim.control_mode == "pd_joint_pos"
+
+
+def test_joint_scale_is_4_radians_per_unit_clipped_to_the_joint_limits(push):
+    scale = push.unwrapped.scale
+    space = push.unwrapped.sim.action_space
+    np.testing.assert_array_equal(scale.to_sim(-np.ones(8, dtype=np.float32)), space.low)
+    np.testing.assert_array_equal(scale.to_sim(np.ones(8, dtype=np.float32)), space.high)
+    action = np.array([0.25, -0.1, 0.0, -0.5, 0.0, 0.5, 0.2, -1.0], dtype=np.float32)
+    expected = np.array([1.0, -0.4, 0.0, -2.0, 0.0, 2.0, 0.8, -1.0], dtype=np.float32)
+    np.testing.assert_array_equal(scale.to_sim(action), expected)
+
+
+def test_joint_scale_round_trips_joint_targets_bit_for_bit(push):
+    # The expert's recorded targets must reach the simulator unchanged (insertions are chaotic).
+    scale = push.unwrapped.scale
+    space = push.unwrapped.sim.action_space
+    targets = np.random.default_rng(0).uniform(space.low, space.high, size=(1000, 8)).astype(np.float32)
+    for target in targets:
+        np.testing.assert_array_equal(scale.to_sim(scale.to_agent(target)), target)
+
+
+@pytest.mark.parametrize("action", [np.zeros(7), np.zeros((1, 8)), 0.5])
+def test_wrong_action_shape_raises(push, action):
+    push.reset(seed=0)
+    with pytest.raises(InvalidActionError, match=r"maniskill takes a float vector of shape \(8,\)"):
+        push.step(action)
+
+
+def test_non_finite_action_raises(push):
+    push.reset(seed=0)
+    with pytest.raises(InvalidActionError, match="finite"):
+        push.step(np.full(8, np.nan, dtype=np.float32))
+
+
+# -- seeding and splits -----------------------------------------------------------------------
+def test_same_seed_repeats_the_episode_and_seeds_differ(push):
+    frames = [push.reset(seed=s)[0]["rgb"] for s in (3, 4, 3)]
+    np.testing.assert_array_equal(frames[0], frames[2])
+    assert not np.array_equal(frames[0], frames[1])
+
+
+def test_split_sim_seeds_stay_in_their_disjoint_ranges(make_env, push):
+    assert push.reset(seed=3)[1]["sim_seed"] == TEST.start + 3
+    train = make_or_skip(make_env, PUSH, split="train")
+    seeds = [train.reset(seed=s)[1]["sim_seed"] for s in (0, 2**31 + 5)] + [train.reset()[1]["sim_seed"]]
+    assert all(TRAIN.start <= s < TRAIN.stop for s in seeds), seeds
+    assert not TRAIN.overlaps(TEST)
+    assert not np.allclose(train.reset(seed=0)[0]["rgb"], push.reset(seed=0)[0]["rgb"])
+
+
+def test_missing_vulkan_is_a_clear_error(monkeypatch):
+    def no_device(*args, **kwargs):
+        raise RuntimeError('Failed to find a supported physical device "cpu"')
+
+    monkeypatch.setattr(ms.gym, "make", no_device)
+    with pytest.raises(RuntimeError, match=rf"{NO_VULKAN}.*scripts/install-system-deps\.sh"):
+        ms.make_maniskill_sim("PushCube-v1", "rgb")
+
+
+# -- expert -----------------------------------------------------------------------------------
+def test_expert_solves_push_cube_on_a_test_seed(push, run_expert):
+    result = run_expert(push, seed=0)
+    assert result["success"], f"no success in {len(result['actions'])} steps"
+    assert len(result["actions"]) < 100  # it ends at success, well inside the 200-step limit
+    assert all(a in push.action_space for a in result["actions"])
+    assert TEST.start <= result["sim_seed"] < TEST.stop
+
+
+def test_expert_refuses_an_episode_it_did_not_drive(push):
+    expert = gea_envs.make_expert(push)
+    obs, _ = push.reset(seed=1)
+    push.step(np.zeros(8, dtype=np.float32))  # someone else's action: the open-loop plan no longer holds
+    with pytest.raises(RuntimeError, match="open-loop plan"):
+        expert.act(obs)
+
+
+def test_expert_before_reset_is_a_clear_error(make_env):
+    env = make_or_skip(make_env, PUSH)
+    with pytest.raises(RuntimeError, match="reset the env before asking the expert"):
+        gea_envs.make_expert(env).act({})
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", list(ms.TASKS))
+def test_expert_replay_reproduces_the_plan_on_every_task(make_env, run_expert, task):
+    env = make_or_skip(make_env, f"gea/ManiSkill-{task}-v0")
+    expert = gea_envs.make_expert(env)
+    episodes, successes = 5, 0
+    for seed in range(episodes):
+        obs, _ = env.reset(seed=seed)
+        steps, done = 0, False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(expert.act(obs))
+            steps, done = steps + 1, terminated or truncated
+        # The replay on the rendering env ends exactly as the plan did on the state-only copy.
+        planned = expert.plan_success_step
+        assert info["success"] == (planned is not None and planned <= 200), f"{task} seed {seed}"
+        assert not info["success"] or steps == planned, f"{task} seed {seed}"
+        successes += info["success"]
+    rate = successes / episodes
+    print(f"ManiSkill {task}: expert success {rate:.2f} over {episodes} test episodes")
+    assert rate >= KNOWN_EXPERT_SHORTFALLS.get(task, 0.8), f"{task}: expert success {rate:.2f}"
