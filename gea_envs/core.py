@@ -142,6 +142,11 @@ class TextActionSpace(spaces.Space[str]):
             raise InvalidActionError(f"invalid text action {action!r}; valid actions: {list(self.actions)}")
         return self._index[key]
 
+    def parse(self, action: str) -> int:
+        """What a text action means to the simulator. Every text action space has ``parse``: here the
+        vocabulary index; a grammar of open-ended actions (MiniWoB's ``type "TEXT"``) returns its parse."""
+        return self.index(action)
+
     def __repr__(self) -> str:
         return f"TextActionSpace({list(self.actions)})"
 
@@ -340,9 +345,9 @@ class GEAEnv(gym.Env[dict[str, Any], Action], ABC):
         return None if self._rgb is None else self._rgb.copy()
 
     # -- helpers ------------------------------------------------------------------------------
-    def _validate(self, action: Action) -> int | np.ndarray:
-        if isinstance(self.action_space, TextActionSpace):
-            return self.action_space.index(action)  # type: ignore[arg-type]
+    def _validate(self, action: Action) -> Any:
+        if self.embodiment.action_type == "text":
+            return self.action_space.parse(action)  # type: ignore[attr-defined]
         return self._validate_vector(action)
 
     def _validate_vector(self, action: Any) -> np.ndarray:

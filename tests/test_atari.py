@@ -4,17 +4,17 @@ from __future__ import annotations
 
 import importlib.util
 import sys
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import gea_envs
 from gea_envs import ExpertUnavailableError, InvalidActionError, MissingDependencyError, TextActionSpace, spec_of
 
 pytest.importorskip("ale_py", reason="needs the atari extra")
+from env_checks import strict_check_env
+
 from gea_envs.domains import atari as atari_domain  # noqa: E402
 from gea_envs.domains.atari import GAMES, action_text  # noqa: E402
 
@@ -22,15 +22,6 @@ PONG = "gea/Atari-Pong-v0"
 BENCH = gea_envs.benchmark_config("atari")
 TRAIN, TEST = BENCH.splits["train"], BENCH.splits["test"]
 
-
-def run_check_env(env_id: str) -> None:
-    env = gym.make(env_id, split="test", render_mode="rgb_array")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            check_env(env.unwrapped)
-    finally:
-        env.close()
 
 
 def play(env: gym.Env, actions: list[str]) -> list[np.ndarray]:
@@ -53,13 +44,13 @@ def test_time_limit_is_27000_agent_steps():
 
 
 def test_check_env_passes_on_pong():
-    run_check_env(PONG)
+    strict_check_env(PONG)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("game", sorted(GAMES))
 def test_check_env_passes_on_every_game(game):
-    run_check_env(f"gea/Atari-{game}-v0")
+    strict_check_env(f"gea/Atari-{game}-v0")
 
 
 # -- observations -----------------------------------------------------------------------------

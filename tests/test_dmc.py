@@ -4,17 +4,17 @@ from __future__ import annotations
 
 import importlib.util
 import sys
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import gea_envs
 from gea_envs import ExpertUnavailableError, InvalidActionError, MissingDependencyError, spec_of
 
 pytest.importorskip("dm_control", reason="needs the dmc extra")
+from env_checks import strict_check_env
+
 from gea_envs.domains import dmc as dmc_domain  # noqa: E402
 from gea_envs.domains.dmc import SUCCESS_RETURNS, TASKS  # noqa: E402
 
@@ -33,15 +33,6 @@ def cartpole(make_module_env) -> gym.Env:
     return make_module_env(CARTPOLE)
 
 
-def run_check_env(env_id: str) -> None:
-    env = gym.make(env_id, split="test", render_mode="rgb_array")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            check_env(env.unwrapped)
-    finally:
-        env.close()
-
 
 def test_tasks_match_benchmarks_yaml_and_have_thresholds():
     assert set(BENCH.tasks) == set(TASKS) == set(SUCCESS_RETURNS) == set(ACTION_DIMS)
@@ -49,13 +40,13 @@ def test_tasks_match_benchmarks_yaml_and_have_thresholds():
 
 
 def test_check_env_passes_on_cartpole():
-    run_check_env(CARTPOLE)
+    strict_check_env(CARTPOLE)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("task", sorted(TASKS))
 def test_check_env_passes_on_every_task(task):
-    run_check_env(f"gea/DMC-{task}-v0")
+    strict_check_env(f"gea/DMC-{task}-v0")
 
 
 # -- observations -----------------------------------------------------------------------------

@@ -8,17 +8,16 @@ from __future__ import annotations
 
 import importlib.util
 import sys
-import warnings
 
-import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import gea_envs
 from gea_envs import ExpertUnavailableError, InvalidActionError, MissingDependencyError, TextActionSpace, spec_of
 
 pytest.importorskip("highway_env", reason="needs the highway extra")
+from env_checks import strict_check_env
+
 from gea_envs.domains import highway as highway_domain  # noqa: E402
 from gea_envs.domains.highway import TASKS  # noqa: E402
 
@@ -34,15 +33,6 @@ META = ("change lane left", "idle", "change lane right", "faster", "slower")
 EXPERT_FLOORS = {"highway-fast": 0.95, "merge": 0.95, "roundabout": 0.95, "intersection": 0.8, "racetrack": 0.8}
 
 
-def run_check_env(env_id: str) -> None:
-    env = gym.make(env_id, split="test", render_mode="rgb_array")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            check_env(env.unwrapped)
-    finally:
-        env.close()
-
 
 def test_tasks_match_benchmarks_yaml():
     assert set(BENCH.tasks) == set(TASKS) == {
@@ -52,13 +42,13 @@ def test_tasks_match_benchmarks_yaml():
 
 @pytest.mark.parametrize("task", ["highway-fast", "parking"])
 def test_check_env_passes_on_a_text_and_a_vector_task(task):
-    run_check_env(f"gea/Highway-{task}-v0")
+    strict_check_env(f"gea/Highway-{task}-v0")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("task", sorted(TASKS))
 def test_check_env_passes_on_every_task(task):
-    run_check_env(f"gea/Highway-{task}-v0")
+    strict_check_env(f"gea/Highway-{task}-v0")
 
 
 # -- observations -----------------------------------------------------------------------------

@@ -8,18 +8,17 @@ every task are marked slow.
 
 from __future__ import annotations
 
-import warnings
-
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import gea_envs
 from gea_envs import EmbodimentSpec, InvalidActionError, spec_of
 
 pytest.importorskip("mani_skill", reason="needs the maniskill extra")
 pytest.importorskip("mplib", reason="needs the maniskill extra")
+from env_checks import strict_check_env
+
 from gea_envs.domains import maniskill as ms  # noqa: E402
 
 PUSH = "gea/ManiSkill-PushCube-v0"
@@ -49,11 +48,6 @@ def push(make_module_env) -> gym.Env:
     return make_or_skip(make_module_env, PUSH, render_mode="rgb_array")
 
 
-def run_check_env(env: gym.Env) -> None:
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # the checker's warnings are failures here
-        check_env(env.unwrapped)
-
 
 def test_tasks_match_benchmarks_yaml():
     assert list(BENCH.tasks) == list(ms.TASKS)
@@ -63,13 +57,13 @@ def test_tasks_match_benchmarks_yaml():
 
 
 def test_check_env_passes_on_push_cube(push):
-    run_check_env(push)
+    strict_check_env(push)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("task", list(ms.TASKS))
 def test_check_env_passes_on_every_task(make_env, task):
-    run_check_env(make_or_skip(make_env, f"gea/ManiSkill-{task}-v0", render_mode="rgb_array"))
+    strict_check_env(make_or_skip(make_env, f"gea/ManiSkill-{task}-v0", render_mode="rgb_array"))
 
 
 # -- observations -----------------------------------------------------------------------------

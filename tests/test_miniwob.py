@@ -6,13 +6,12 @@ import os
 import shutil
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
+from env_checks import strict_check_env
 
 import gea_envs
 from gea_envs import EmbodimentSpec, InvalidActionError, spec_of
@@ -143,13 +142,7 @@ def button(make_module_env):
 @needs_chromium
 def test_check_env_passes():
     for env_id in (BUTTON, "gea/MiniWoB-enter-text-v0"):
-        env = gym.make(env_id, split="test", render_mode="rgb_array")
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("error")
-                check_env(env.unwrapped)
-        finally:
-            env.close()
+        strict_check_env(env_id)
 
 
 @needs_chromium

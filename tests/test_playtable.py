@@ -8,17 +8,17 @@ few tasks only; the full expert sweep is marked slow.
 from __future__ import annotations
 
 import math
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import gea_envs
 from gea_envs import EmbodimentSpec, InvalidActionError, spec_of
 
 pytest.importorskip("pybullet", reason="needs the playtable extra")
+
+from env_checks import strict_check_env
 
 from gea_envs.domains.playtable import scene as sc  # noqa: E402
 from gea_envs.domains.playtable.env import PlayTableEnv, scene_variant  # noqa: E402
@@ -68,13 +68,7 @@ def test_test_phrasings_are_disjoint_from_train_phrasings():
 
 @pytest.mark.parametrize("env_id", [OPEN, "gea/PlayTable-lift-red-block-table-v0"])
 def test_check_env_passes(env_id: str):
-    env = gym.make(env_id, split="test", render_mode="rgb_array")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            check_env(env.unwrapped)
-    finally:
-        env.close()
+    strict_check_env(env_id)
 
 
 # -- observations, spec, actions ----------------------------------------------------------------

@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import importlib.util
 import sys
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import gea_envs
 from gea_envs import ExpertUnavailableError, InvalidActionError, MissingDependencyError, TextActionSpace, spec_of
@@ -17,6 +15,8 @@ from gea_envs import ExpertUnavailableError, InvalidActionError, MissingDependen
 pytest.importorskip("procgen", reason="needs the procgen extra")
 pytest.importorskip("gym3", reason="needs the procgen extra")
 pytest.importorskip("shimmy", reason="needs the procgen extra")
+from env_checks import strict_check_env
+
 from gea_envs.domains import procgen as procgen_domain  # noqa: E402
 from gea_envs.domains.procgen import GAMES, TEXT_ACTIONS  # noqa: E402
 
@@ -24,15 +24,6 @@ COINRUN = "gea/Procgen-coinrun-v0"
 BENCH = gea_envs.benchmark_config("procgen")
 TRAIN, TEST = BENCH.splits["train"], BENCH.splits["test"]
 
-
-def run_check_env(env_id: str) -> None:
-    env = gym.make(env_id, split="test", render_mode="rgb_array")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            check_env(env.unwrapped)
-    finally:
-        env.close()
 
 
 # -- registration and benchmarks.yaml ---------------------------------------------------------
@@ -51,13 +42,13 @@ def test_train_levels_are_the_standard_200_and_test_levels_disjoint():
 
 
 def test_check_env_passes_on_coinrun():
-    run_check_env(COINRUN)
+    strict_check_env(COINRUN)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("game", sorted(GAMES))
 def test_check_env_passes_on_every_game(game):
-    run_check_env(f"gea/Procgen-{game}-v0")
+    strict_check_env(f"gea/Procgen-{game}-v0")
 
 
 # -- observations -----------------------------------------------------------------------------

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 
 import gymnasium as gym
 import pytest
-from gymnasium.utils.env_checker import check_env
+from env_checks import strict_check_env
 
 import gea_envs
 from gea_envs.benchmarks import DEFAULT_PATH, parse_benchmarks
@@ -22,15 +21,6 @@ CHECK_SAMPLE = [
     "gea/MetaWorld-drawer-open-v0",
 ]
 
-
-def run_check_env(env_id: str) -> None:
-    env = gym.make(env_id, split="test", render_mode="rgb_array")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")  # the checker's warnings are failures here
-            check_env(env.unwrapped)
-    finally:
-        env.close()
 
 
 # -- ids --------------------------------------------------------------------------------------
@@ -138,10 +128,10 @@ def test_check_split_names_the_known_splits():
 # -- Gymnasium's env checker ------------------------------------------------------------------
 @pytest.mark.parametrize("env_id", CHECK_SAMPLE)
 def test_check_env_passes_on_sample(env_id: str):
-    run_check_env(env_id)
+    strict_check_env(env_id)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("env_id", gea_envs.list_env_ids())
 def test_check_env_passes_on_every_id(env_id: str):
-    run_check_env(env_id)
+    strict_check_env(env_id)

@@ -61,19 +61,20 @@ class GEAPolicy:
                                      deque(maxlen=self.model.config.context - 1), generator)
 
     # -- one step for a batch of envs ---------------------------------------------------------------
-    def _batch(self, slots: Sequence[int], frames: Sequence[np.ndarray]) -> tuple[dict[str, torch.Tensor], list]:
-        sequences, pixels, current = [], [], []
+    def _batch(self, slots: Sequence[int],
+               frames: Sequence[np.ndarray]) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+        """The left-padded batch of every slot's context + new frame, and the new frames' pixels."""
+        current = self.model.pixels(frames)  # earlier frames are kept as pixels in the history
+        sequences, pixels = [], []
         frame_ids = self.model.prompts.frame_ids()
-        for slot, frame in zip(slots, frames, strict=True):
+        for slot, now in zip(slots, current, strict=True):
             state = self.slots[slot]
             ids = list(state.prompt_ids)
             for past_pixels, action_ids in state.history:
                 ids += frame_ids + list(action_ids)
                 pixels.append(past_pixels)
-            now = self.model.pixels([frame])[0]
             ids += frame_ids
             pixels.append(now)
-            current.append(now)
             sequences.append(TokenSequence(ids, [IGNORE] * len(ids)))
         return self.model.collate(sequences, pixels, pad_left=True), current
 
@@ -94,7 +95,7 @@ class GEAPolicy:
         """The action token ids chosen for each slot's new frame (does not advance the history)."""
         return self._decode(slots, frames)[0]
 
-    def _decode(self, slots: Sequence[int], frames: Sequence[np.ndarray]) -> tuple[list[list[int]], list]:
+    def _decode(self, slots: Sequence[int], frames: Sequence[np.ndarray]) -> tuple[list[list[int]], torch.Tensor]:
         batch, current = self._batch(slots, frames)
         backbone, device = self.model.backbone, self.model.device
         inputs = {k: v.to(device) for k, v in batch.items() if k != "labels"}

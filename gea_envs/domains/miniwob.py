@@ -488,6 +488,8 @@ class MiniWoBEnv(GEAEnv):
             render_mode=render_mode,
             invalid_action=invalid_action,
         )
+        # A grammar, not a finite vocabulary: GEAEnv validates with its parse(), and the parsed
+        # UIAction reaches _step_sim.
         self.action_space = UIActionSpace(self.grammar)
         self.task = task
         self.browser = Browser(task)
@@ -495,10 +497,6 @@ class MiniWoBEnv(GEAEnv):
         self.fields: dict[str, str] = {}
         self.utterance = ""
         self._screen: np.ndarray | None = None
-
-    # The text actions are a grammar, not a finite vocabulary: the parsed action reaches _step_sim.
-    def _validate(self, action: Any) -> UIAction:  # type: ignore[override]
-        return self.grammar.parse(action)
 
     def _observe_browser(self, obs: dict[str, Any] | None) -> None:
         if obs is None:  # the episode ended: the page shows miniwob's end-of-episode cover
