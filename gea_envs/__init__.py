@@ -13,6 +13,7 @@ from gea_envs.core import (
     SeedRange,
     TextActionSpace,
     make_expert,
+    privileged_state,
     spec_of,
 )
 from gea_envs.registry import (
@@ -48,6 +49,7 @@ __all__ = [
     "load_benchmarks",
     "make",
     "make_expert",
+    "privileged_state",
     "register_benchmarks",
     "spec_of",
 ]

@@ -308,6 +308,15 @@ class GEAEnv(gym.Env[dict[str, Any], Action], ABC):
     def make_expert(self) -> Expert:
         raise ExpertUnavailableError(f"{self.embodiment.benchmark} ships no scripted expert")
 
+    def privileged_state(self) -> np.ndarray:
+        """The simulator's low-dimensional state (flat float32), for privileged experts only.
+
+        Not part of the observation: leaderboard agents see RGB + instruction. It exists so that
+        an RL expert can be trained on state (minutes instead of hours from pixels on a CPU) and
+        then label pixel episodes, where a domain has no scripted expert (dm-control).
+        """
+        raise ExpertUnavailableError(f"{self.embodiment.benchmark} exposes no privileged state")
+
     # -- Gymnasium API ------------------------------------------------------------------------
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -386,6 +395,14 @@ def make_expert(env: gym.Env) -> Expert:
     if not isinstance(base, GEAEnv):
         raise TypeError(f"make_expert needs a gea_envs env, got {type(base).__name__}")
     return base.make_expert()
+
+
+def privileged_state(env: gym.Env) -> np.ndarray:
+    """:meth:`GEAEnv.privileged_state` of a (possibly wrapped) gea env."""
+    base = env.unwrapped
+    if not isinstance(base, GEAEnv):
+        raise TypeError(f"privileged_state needs a gea_envs env, got {type(base).__name__}")
+    return base.privileged_state()
 
 
 def spec_of(env: gym.Env) -> EmbodimentSpec:

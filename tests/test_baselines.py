@@ -211,3 +211,55 @@ def test_patch_cnn_embeds_one_grid_cell_per_patch():
     net = PatchCNN(space, features_dim=32, patch=7)
     assert net.cnn[0](torch.zeros(1, 3, 56, 56)).shape[-2:] == (8, 8)
     assert net(torch.zeros(2, 3, 56, 56)).shape == (2, 32)
+
+
+# -- privileged-state experts (dm-control has no scripted expert) ---------------------------------
+@pytest.fixture(scope="module")
+def sac_state_run(tmp_path_factory):
+    pytest.importorskip("dm_control", reason="needs the dmc extra")
+    root = tmp_path_factory.mktemp("sac-state")
+    hyperparams = root / "sac.yml"
+    # A few gradient updates, not a trained expert: the plumbing is under test.
+    hyperparams.write_text("dmc-state:\n  default: {render_size: 16, learning_starts: 100, batch_size: 32,"
+                           " buffer_size: 1000, policy_kwargs: {net_arch: [32, 32]}}\n")
+    out = root / "sac-cartpole"
+    assert baselines(["train", "--benchmark", "dmc", "--task", "cartpole-swingup", "--algo", "sac", "--observation",
+                      "state", "--timesteps", "300", "--hyperparams", str(hyperparams), "--no-progress",
+                      "--out", str(out)]) == 0
+    return out
+
+
+def test_state_policy_is_an_mlp_on_the_privileged_state(sac_state_run):
+    from stable_baselines3 import SAC
+
+    config = json.loads((sac_state_run / "config.json").read_text())
+    assert config["policy"] == "MlpPolicy" and config["observation"]["source"] == "state"
+    model = SAC.load(sac_state_run / "model.zip")
+    env = gym.make("gea/DMC-cartpole-swingup-v0", split="test")
+    obs, _ = env.reset(seed=5)
+    state = gea_envs.privileged_state(env)
+    assert model.observation_space.shape == state.shape == (5,)  # cart position, pole cos/sin, velocities
+    agent = make_agent(f"sb3:{sac_state_run}")
+    agent.reset(0, gea_envs.spec_of(env), env, seed=5)
+    # The agent reads the state from the env handle, not the frame: equal to SB3's own prediction.
+    np.testing.assert_allclose(agent.act([obs], [0])[0], model.predict(state, deterministic=True)[0], rtol=1e-6)
+    env.close()
+
+
+def test_gea_collect_records_pixel_episodes_labelled_by_the_state_expert(sac_state_run, tmp_path):
+    from gea_agent.data.collect import make_expert_for, run_attempt
+
+    env = gym.make("gea/DMC-cartpole-swingup-v0", split="train", render_size=24, max_episode_steps=30)
+    expert = make_expert_for(env, f"sb3:{sac_state_run}")
+    first = run_attempt(env, expert, attempt=0, seed=11)
+    again = run_attempt(env, expert, attempt=1, seed=11)
+    assert len(first.actions) == 30 and np.stack(first.frames).shape == (31, 24, 24, 3)
+    np.testing.assert_array_equal(np.stack(first.actions), np.stack(again.actions))  # reset per episode
+    env.close()
+
+
+def test_domains_without_a_state_say_so():
+    env = gym.make("gea/BabyAI-GoToRedBall-v0")
+    with pytest.raises(gea_envs.ExpertUnavailableError, match="babyai exposes no privileged state"):
+        gea_envs.privileged_state(env)
+    env.close()

@@ -105,6 +105,34 @@ def test_metaworld_episode_loads_back_identical_to_a_replay(tmp_path):
     assert ep.success and ep.spec.action_dim == 4 and ep.frames.shape[0] == ep.length + 1
 
 
+
+# Every other domain with a scripted expert: one short task each (continuous and text actions;
+# ManiSkill's planner, PlayTable's IK waypoints, the highway autopilot, MiniWoB's DOM expert).
+OTHER_EXPERT_DOMAINS = [
+    pytest.param("maniskill", "PushCube", "gea/ManiSkill-PushCube-v0", ("mani_skill", "mplib"), id="maniskill"),
+    pytest.param("playtable", "open-drawer", "gea/PlayTable-open-drawer-v0", ("pybullet",), id="playtable"),
+    pytest.param("highway", "roundabout", "gea/Highway-roundabout-v0", ("highway_env",), id="highway"),
+    pytest.param("miniwob", "click-button", "gea/MiniWoB-click-button-v0", ("miniwob", "selenium"), id="miniwob"),
+]
+
+
+@pytest.mark.parametrize("benchmark, task, env_id, modules", OTHER_EXPERT_DOMAINS)
+def test_every_expert_domain_loads_back_identical_to_a_replay(tmp_path, benchmark, task, env_id, modules):
+    for module in modules:
+        pytest.importorskip(module, reason=f"needs the {benchmark} extra")
+    out = tmp_path / benchmark
+    assert collect(out, "--benchmark", benchmark, "--tasks", task, "--episodes", "1", "--render-size", "32") == 0
+    (ep,) = load_episodes(out)
+    want = replay(env_id, ep.seed, 32)
+    np.testing.assert_array_equal(ep.frames, want["frames"])
+    if ep.is_text:
+        assert ep.actions == want["actions"]
+    else:
+        assert ep.actions.dtype == np.float32 and ep.actions.shape == (ep.length, ep.spec.action_dim)
+        np.testing.assert_array_equal(ep.actions, np.stack(want["actions"]))
+    np.testing.assert_array_equal(ep.rewards, want["rewards"])
+    assert ep.success and ep.spec == want["spec"] and ep.dataset == benchmark
+
 def test_shards_are_one_row_per_step_with_the_final_observation_last(tmp_path):
     out = tmp_path / "b"
     assert collect(out, "--benchmark", "babyai", "--tasks", "GoToObj", "--episodes", "2", "--render-size", "16") == 0

@@ -4,6 +4,9 @@
   ``VecTransposeImage``). For multi-task training the instruction is added as a hashed
   bag-of-words vector (:func:`encode_instruction`): each lower-cased word ``w`` adds 1 to
   component ``crc32(w) % dim``. Simple, stable across processes, no vocabulary to ship.
+- ``source="state"`` replaces the image by the env's privileged simulator state
+  (:func:`gea_envs.privileged_state`): for *experts* that label pixel episodes where a domain has
+  no scripted one. Such a policy is not an RGB baseline and is labelled as privileged.
 - Actions: a text vocabulary becomes ``Discrete(n)`` (index ``i`` is the ``i``-th text action of
   the spec) and is mapped back to text; continuous actions pass through unchanged.
 
@@ -22,9 +25,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from gea_envs import EmbodimentSpec, spec_of
+from gea_envs import EmbodimentSpec, privileged_state, spec_of
 
 INSTRUCTION_DIM = 64
+SOURCES = ("rgb", "state")
 _WORD = re.compile(r"[a-z0-9]+")
 
 
@@ -42,34 +46,51 @@ class ObservationConfig:
 
     with_instruction: bool = False
     instruction_dim: int = INSTRUCTION_DIM
+    source: str = "rgb"
 
-    def space(self, rgb_space: spaces.Box) -> spaces.Space:
+    def __post_init__(self) -> None:
+        if self.source not in SOURCES:
+            raise ValueError(f"observation source must be one of {list(SOURCES)}, got {self.source!r}")
+
+    def space(self, env: gym.Env) -> spaces.Space:
+        if self.source == "state":
+            dim = privileged_state(env).shape[0]
+            main: spaces.Space = spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
+        else:
+            main = env.observation_space["rgb"]
         if not self.with_instruction:
-            return rgb_space
+            return main
         return spaces.Dict({
-            "rgb": rgb_space,
+            self.source: main,
             "instruction": spaces.Box(0.0, np.inf, shape=(self.instruction_dim,), dtype=np.float32),
         })
 
-    def convert(self, obs: dict[str, Any]) -> Any:
+    def convert(self, obs: dict[str, Any], env: gym.Env | None = None) -> Any:
+        """``env`` (the gea env the observation came from) is read only for ``source="state"``."""
+        if self.source == "state":
+            if env is None:
+                raise ValueError("a state policy needs the env handle to read its privileged state")
+            main = privileged_state(env)
+        else:
+            main = obs["rgb"]
         if not self.with_instruction:
-            return obs["rgb"]
-        return {"rgb": obs["rgb"], "instruction": encode_instruction(obs["instruction"], self.instruction_dim)}
+            return main
+        return {self.source: main, "instruction": encode_instruction(obs["instruction"], self.instruction_dim)}
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
 class SB3ObservationWrapper(gym.ObservationWrapper):
-    """``{"rgb", "instruction"}`` -> the image, or ``{"rgb", "instruction": bag-of-words}``."""
+    """``{"rgb", "instruction"}`` -> the image (or state), optionally with a bag-of-words instruction."""
 
     def __init__(self, env: gym.Env, config: ObservationConfig):
         super().__init__(env)
         self.config = config
-        self.observation_space = config.space(env.observation_space["rgb"])
+        self.observation_space = config.space(env)
 
     def observation(self, observation: dict[str, Any]) -> Any:
-        return self.config.convert(observation)
+        return self.config.convert(observation, self.env)
 
 
 class DiscreteTextActionWrapper(gym.ActionWrapper):

@@ -3,7 +3,9 @@
 Observations are converted exactly as in training (:mod:`gea_agent.baselines.adapters`): the
 frame is resized to the policy's ``render_size`` when the leaderboard renders at another size,
 frames are stacked per slot when the policy was trained with ``frame_stack``, and actions go
-back to text. The policy acts deterministically.
+back to text. The policy acts deterministically. A policy trained on the privileged state
+(``--observation state``) reads it from the env handle the runner passes to ``reset``, as the
+scripted experts do.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ class SB3Agent:
         self.observation = ObservationConfig(**self.config.observation)
         self.model = algo_class(self.config.algo).load(model_path, device="cpu")
         self.size = (self.config.render_size, self.config.render_size)
-        self._slots: dict[int, tuple[EmbodimentSpec, deque[Any] | None]] = {}
+        self._slots: dict[int, tuple[EmbodimentSpec, deque[Any] | None, gym.Env]] = {}
 
     def reset(self, slot: int, spec: EmbodimentSpec, env: gym.Env, seed: int) -> None:
         config = self.config
@@ -46,7 +48,7 @@ class SB3Agent:
         if spec.action_type != config.action_type or list(spec.text_actions) != config.text_actions:
             raise ValueError(f"action space of {spec.benchmark}/{spec.task} differs from the policy's")
         stack = deque(maxlen=config.frame_stack) if config.frame_stack > 1 else None
-        self._slots[slot] = (spec, stack)
+        self._slots[slot] = (spec, stack, env)
 
     def act(self, observations: Sequence[dict[str, Any]], slots: Sequence[int]) -> list[Action]:
         batch = [self._convert(obs, slot) for obs, slot in zip(observations, slots, strict=True)]
@@ -58,9 +60,10 @@ class SB3Agent:
         return [action_to_env(a, self._slots[s][0]) for a, s in zip(actions, slots, strict=True)]
 
     def _convert(self, obs: dict[str, Any], slot: int) -> Any:
-        obs = {**obs, "rgb": resize_rgb(obs["rgb"], self.size)}
-        converted = self.observation.convert(obs)
-        stack = self._slots[slot][1]
+        _, stack, env = self._slots[slot]
+        if self.observation.source == "rgb":
+            obs = {**obs, "rgb": resize_rgb(obs["rgb"], self.size)}
+        converted = self.observation.convert(obs, env)
         if stack is None:
             return converted
         # VecFrameStack's layout: zeros first, newest frame last, along the channel axis.

@@ -44,15 +44,18 @@ def algo_class(name: str) -> Any:
     return getattr(sb3, name.upper())
 
 
-def load_hyperparams(algo: str, benchmark: str, task: str, path: Path | None = None) -> dict[str, Any]:
-    """``default`` of the benchmark, updated with the task's own entry."""
+def load_hyperparams(algo: str, benchmark: str, task: str, path: Path | None = None,
+                     source: str = "rgb") -> dict[str, Any]:
+    """``default`` of the benchmark, updated with the task's own entry. Policies on the privileged
+    state (``source="state"``) read the entry ``<benchmark>-state``."""
     path = path or HYPERPARAMS_DIR / f"{algo}.yml"
     if not path.is_file():
         raise BaselineConfigError(f"no hyperparameters for {algo!r}: {path} does not exist")
     data = yaml.safe_load(path.read_text()) or {}
-    if benchmark not in data:
-        raise BaselineConfigError(f"{path}: no entry for benchmark {benchmark!r} (has: {sorted(data)})")
-    entry = data[benchmark]
+    key = benchmark if source == "rgb" else f"{benchmark}-{source}"
+    if key not in data:
+        raise BaselineConfigError(f"{path}: no entry for {key!r} (has: {sorted(data)})")
+    entry = data[key]
     return {**entry.get("default", {}), **entry.get(task, {})}
 
 
@@ -81,6 +84,12 @@ class TrainConfig:
         return data
 
 
+def default_policy(observation: Any) -> str:
+    if observation.with_instruction:
+        return "MultiInputPolicy"
+    return "MlpPolicy" if observation.source == "state" else "CnnPolicy"
+
+
 def build_config(args: argparse.Namespace) -> TrainConfig:
     import gea_envs
     from gea_agent.baselines.adapters import ObservationConfig
@@ -96,8 +105,8 @@ def build_config(args: argparse.Namespace) -> TrainConfig:
         raise BaselineConfigError(f"SAC needs continuous actions; {args.benchmark} takes text actions (use ppo/dqn)")
     if args.algo == "dqn" and spec.action_type != "text":
         raise BaselineConfigError(f"DQN needs discrete actions; {args.benchmark} takes vectors (use ppo/sac)")
-    params = load_hyperparams(args.algo, args.benchmark, args.task[0], args.hyperparams)
-    observation = ObservationConfig(with_instruction=len(args.task) > 1)
+    params = load_hyperparams(args.algo, args.benchmark, args.task[0], args.hyperparams, args.observation)
+    observation = ObservationConfig(with_instruction=len(args.task) > 1, source=args.observation)
     if observation.with_instruction and int(params.get("frame_stack", 0)) > 1:
         raise BaselineConfigError("frame_stack is supported for single-task (image-only) policies")
     if observation.with_instruction and "features_extractor" in params.get("policy_kwargs", {}):
@@ -113,7 +122,7 @@ def build_config(args: argparse.Namespace) -> TrainConfig:
         n_envs=args.n_envs or int(params.get("n_envs", 1)),
         render_size=args.render_size or int(params.get("render_size", bench.render_size)),
         frame_stack=int(params.get("frame_stack", 0)),
-        policy=params.get("policy", "MultiInputPolicy" if observation.with_instruction else "CnnPolicy"),
+        policy=params.get("policy", default_policy(observation)),
         algo_kwargs={k: v for k, v in params.items() if k not in RUN_KEYS},
         observation=observation.to_dict(),
         action_type=spec.action_type,
@@ -250,6 +259,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--n-envs", type=int)
     t.add_argument("--render-size", type=int, help="image size the policy sees (default: hyperparams)")
     t.add_argument("--split", default="train")
+    t.add_argument("--observation", choices=("rgb", "state"), default="rgb",
+                   help="what the policy sees: the RGB frame (a baseline) or the privileged simulator "
+                        "state (an expert for domains without a scripted one)")
     t.add_argument("--hyperparams", type=Path, help="a zoo-style YAML instead of the shipped one")
     t.add_argument("--checkpoint-every", type=int, default=20_000)
     t.add_argument("--out", required=True, type=Path)

@@ -78,15 +78,41 @@ _ENVS: dict[str, tuple[Any, Any]] = {}  # env id -> (env, expert), the last two 
 MAX_CACHED_ENVS = 2
 
 
+class AgentExpert:
+    """A leaderboard agent (e.g. ``sb3:DIR``, an RL expert) driving one env as its expert.
+
+    The agent protocol wants ``reset`` before each episode; a new ``episode_id`` of the env
+    says one began.
+    """
+
+    def __init__(self, env: Any, agent: Any):
+        self.env, self.agent, self._episode = env, agent, None
+
+    def act(self, obs: dict[str, Any]) -> Any:
+        from gea_envs import spec_of
+
+        base = self.env.unwrapped
+        if base.episode_id != self._episode:
+            self.agent.reset(0, spec_of(self.env), self.env, base.sim_seed)
+            self._episode = base.episode_id
+        return self.agent.act([obs], [0])[0]
+
+
 def make_expert_for(env: Any, expert: str) -> Any:
-    """``"expert"``: the domain's scripted expert; ``"module:callable"``: ``callable(env)``."""
+    """``"expert"``: the domain's scripted expert; a leaderboard agent scheme such as
+    ``"sb3:DIR"``: that agent; ``"module:callable"``: ``callable(env)``."""
+    from leaderboard.agents import known_agents, make_agent
+
     if expert == "expert":
         from gea_envs import make_expert
 
         return make_expert(env)
     module, _, attr = expert.partition(":")
+    if module in known_agents() and module not in ("expert", "random"):
+        return AgentExpert(env, make_agent(expert))
     if not attr:
-        raise ValueError(f"--expert must be 'expert' or 'module:callable', got {expert!r}")
+        raise ValueError(f"--expert must be 'expert', an agent such as 'sb3:DIR', or 'module:callable', "
+                         f"got {expert!r}")
     return getattr(importlib.import_module(module), attr)(env)
 
 
@@ -257,7 +283,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--episodes", type=int, required=True, help="successful episodes per task")
     parser.add_argument("--out", required=True, help="dataset directory (created; an existing one is resumed)")
     parser.add_argument("--workers", type=int, default=1, help="worker processes (1 = run in this process)")
-    parser.add_argument("--expert", default="expert", help="'expert' (the domain's scripted expert) or module:callable")
+    parser.add_argument("--expert", default="expert",
+                        help="'expert' (the domain's scripted expert), a leaderboard agent such as sb3:DIR "
+                             "(an RL expert), or module:callable")
     parser.add_argument("--seed", type=int, default=0, help="run seed; episode seeds derive from it (default 0)")
     parser.add_argument("--render-size", type=int, help="frame size (default: the benchmark's render_size)")
     parser.add_argument("--max-steps", type=int, help="episode time limit (default: the benchmark's)")

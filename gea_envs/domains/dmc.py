@@ -163,10 +163,15 @@ class DMCEnv(GEAEnv):
 
     def make_expert(self) -> Any:
         raise ExpertUnavailableError(
-            "dm-control ships no scripted expert; the plan is an SB3 SAC expert per task trained on "
-            "the proprioceptive state (train seeds), whose actions label the pixel episodes, "
-            "registered with the leaderboard as an 'sb3:' agent."
+            "dm-control ships no scripted expert; train an SB3 SAC expert on the privileged state "
+            "(gea-baselines train --benchmark dmc --task T --algo sac --observation state --out DIR) and "
+            "use it as --agent sb3:DIR / gea-collect --expert sb3:DIR (docs/baselines.md)"
         )
+
+    def privileged_state(self) -> np.ndarray:
+        """The suite's own state observation (positions, velocities, ...), flattened in its order."""
+        parts = self.sim.task.get_observation(self.sim.physics).values()
+        return np.concatenate([np.asarray(v, np.float32).ravel() for v in parts])
 
     def close(self) -> None:
         self.sim.close()
