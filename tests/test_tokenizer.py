@@ -145,16 +145,16 @@ def test_heldout_split_is_by_episode_and_stable():
     assert abs(sum(picks) / 2000 - 0.2) < 0.03
 
 
-def write_continuous_dataset(root, lengths, dim, seed):
-    spec = EmbodimentSpec(root.name, "task", "d", "e", "continuous", "c", "a", "x", "s", "c", action_dim=dim)
+def write_continuous_dataset(root, lengths, dim, seed, task="task"):
+    spec = EmbodimentSpec(root.name, task, "d", "e", "continuous", "c", "a", "x", "s", "c", action_dim=dim)
     actions = structured_actions(sum(lengths), dim, seed)
     records, offset = [], 0
     for e, n in enumerate(lengths):
         frames = [np.zeros((2, 2, 3), np.uint8)] * (n + 1)
         records.append(RecordedEpisode(e, e, e, "do it", frames, list(actions[offset: offset + n]), [0.0] * n, True))
         offset += n
-    write_shard(root / "data" / "task" / shard_name(0, len(lengths)), spec, records, 0, len(lengths))
-    return actions
+    write_shard(root / "data" / task / shard_name(0, len(lengths)), spec, records, 0, len(lengths))
+    return actions, spec
 
 
 def test_trainer_cli_reads_datasets_and_saves_the_tokenizer(tmp_path, capsys):
@@ -172,6 +172,25 @@ def test_trainer_cli_reads_datasets_and_saves_the_tokenizer(tmp_path, capsys):
     tokenizer = ActionTokenizer.load(out)
     assert tokenizer.max_action_dim == 5 and tokenizer.info["datasets"]["armA"]["episodes"][1] > 0
     assert tokenizer.info["threads"] == 1
+
+
+def test_a_dataset_whose_tasks_differ_in_action_dim_is_normalised_per_task(tmp_path):
+    # dm-control: every task is its own embodiment (cartpole 1-dim, reacher 2-dim, ...).
+    _, cart = write_continuous_dataset(tmp_path / "ctl", [30] * 10, 1, 0, task="cart")
+    reach_actions, reach = write_continuous_dataset(tmp_path / "ctl", [30] * 10, 2, 1, task="reach")
+    _, arm = write_continuous_dataset(tmp_path / "arm", [30] * 10, 3, 2)
+    out = tmp_path / "tok"
+    assert main(["--data", str(tmp_path / "ctl"), str(tmp_path / "arm"), "--config", "tiny", "--updates", "20",
+                 "--out", str(out), "--val-fraction", "0.2"]) == 0
+    tokenizer = ActionTokenizer.load(out)
+    assert sorted(tokenizer.stats) == ["arm", "ctl/cart", "ctl/reach"]
+    assert [tokenizer.dataset_key(s) for s in (cart, reach, arm)] == ["ctl/cart", "ctl/reach", "arm"]
+    assert tokenizer.stats["ctl/reach"].dim == 2 and tokenizer.max_action_dim == 3
+    key = tokenizer.dataset_key(reach)
+    assert tokenizer.decode(tokenizer.encode(reach_actions[:4], key), key).shape == (4, 2)
+    with pytest.raises(KeyError, match="no normalisation statistics for ctl/walk"):
+        tokenizer.dataset_key(EmbodimentSpec("ctl", "walk", "d", "e", "continuous", "c", "a", "x", "s", "c",
+                                             action_dim=6))
 
 
 @pytest.mark.slow

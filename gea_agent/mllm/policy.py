@@ -135,7 +135,7 @@ class GEAPolicy:
             return action
         tokenizer = self.model.action_tokenizer
         codes = tokenizer.codes_from_token_ids(np.asarray(ids)[None])
-        vector = tokenizer.decode(codes, spec.benchmark, action_dim=spec.action_dim)[0]
+        vector = tokenizer.decode(codes, tokenizer.dataset_key(spec), action_dim=spec.action_dim)[0]
         return np.clip(vector, spec.action_low, spec.action_high).astype(np.float32)
 
     def act(self, slots: Sequence[int], frames: Sequence[np.ndarray]) -> list[Action]:

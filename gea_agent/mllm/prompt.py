@@ -67,11 +67,12 @@ class PromptBuilder:
         return self.encode_text(normalize_text_action(action)) + [self.eos_id]
 
     def continuous_action_ids(self, spec: EmbodimentSpec, actions: np.ndarray) -> np.ndarray:
-        """``(n, d)`` actions -> ``(n, M)`` LLM ids (statistics keyed by the spec's benchmark)."""
+        """``(n, d)`` actions -> ``(n, M)`` LLM ids (statistics: ``ActionTokenizer.dataset_key(spec)``)."""
         if self.action_tokenizer is None:
             raise ValueError(f"{spec.benchmark}/{spec.task} has continuous actions but the model has no "
                              "action tokenizer")
-        codes = self.action_tokenizer.encode(np.asarray(actions, np.float32).reshape(len(actions), -1), spec.benchmark)
+        codes = self.action_tokenizer.encode(np.asarray(actions, np.float32).reshape(len(actions), -1),
+                                              self.action_tokenizer.dataset_key(spec))
         return self.action_tokenizer.token_ids(codes)
 
     def action_ids(self, spec: EmbodimentSpec, actions: Sequence[Any] | np.ndarray) -> list[list[int]]:

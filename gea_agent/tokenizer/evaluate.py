@@ -40,7 +40,6 @@ def closed_loop(tokenizer: ActionTokenizer, benchmark: str, tasks: Sequence[str]
     from leaderboard.runner import episode_seed
 
     bench = load_benchmarks().benchmark(benchmark)
-    dataset = dataset or benchmark
     result: dict[str, Any] = {"raw": {"tasks": {}}, "tokenized": {"tasks": {}}}
     for task in tasks:
         env = gym.make(bench.env_id(task), split=split, render_size=render_size)
@@ -49,7 +48,7 @@ def closed_loop(tokenizer: ActionTokenizer, benchmark: str, tasks: Sequence[str]
             for mode in ("raw", "tokenized"):
                 expert = gea_envs.make_expert(env)
                 if mode == "tokenized":
-                    expert = TokenizedExpert(expert, tokenizer, dataset, spec.action_dim)
+                    expert = TokenizedExpert(expert, tokenizer, dataset or tokenizer.dataset_key(spec), spec.action_dim)
                 outcomes = []
                 for index in range(episodes):
                     start = time.perf_counter()

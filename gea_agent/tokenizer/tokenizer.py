@@ -106,6 +106,15 @@ class ActionTokenizer:
     def codebook_size(self) -> int:
         return self.config.codebook_size
 
+    def dataset_key(self, spec: Any) -> str:
+        """The statistics key of an :class:`~gea_envs.EmbodimentSpec`: its benchmark, or
+        ``benchmark/task`` for a benchmark whose tasks have different action dims (dm-control's
+        embodiments), which the trainer normalises per task."""
+        for key in (spec.benchmark, f"{spec.benchmark}/{spec.task}"):
+            if key in self.stats:
+                return key
+        raise KeyError(f"no normalisation statistics for {spec.benchmark}/{spec.task}; known: {sorted(self.stats)}")
+
     def _stats(self, dataset: str) -> ActionStats:
         if dataset not in self.stats:
             raise KeyError(f"no normalisation statistics for dataset {dataset!r}; known: {sorted(self.stats)}")

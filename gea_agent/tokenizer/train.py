@@ -55,7 +55,7 @@ def load_actions(paths: Sequence[str | Path], val_fraction: float = 0.1, log: An
     """Continuous actions per dataset name from dataset directories (frames are not decoded)."""
     from gea_agent.data.loader import open_source
 
-    parts: dict[str, dict[str, list[np.ndarray]]] = {}
+    by_task: dict[tuple[str, str], dict[str, list[np.ndarray]]] = {}
     for path in paths:
         source = open_source(path)
         for index, ref in enumerate(source.refs):
@@ -63,24 +63,37 @@ def load_actions(paths: Sequence[str | Path], val_fraction: float = 0.1, log: An
             if spec.action_type != "continuous":
                 continue
             split = "heldout" if is_heldout(ref.dataset, ref.task, ref.episode, val_fraction) else "train"
-            parts.setdefault(ref.dataset, {"train": [], "heldout": []})[split].append(
+            by_task.setdefault((ref.dataset, ref.task), {"train": [], "heldout": []})[split].append(
                 np.asarray(source.read_actions(index), np.float32))
         if not any(s.spec_of(r).action_type == "continuous" for s in [source] for r in source.refs):
             log(f"skipping {path}: no continuous-action episodes")
+    parts = _group_by_dataset(by_task)
     data = {}
     for name, split in sorted(parts.items()):
         if not split["train"]:
             raise ValueError(f"dataset {name!r}: every episode is held out; lower --val-fraction")
-        dims = {a.shape[1] for a in split["train"] + split["heldout"]}
-        if len(dims) != 1:
-            raise ValueError(f"dataset {name!r} mixes action dims {sorted(dims)}")
-        dim = dims.pop()
+        dim = split["train"][0].shape[1]
         heldout = np.concatenate(split["heldout"]) if split["heldout"] else np.zeros((0, dim), np.float32)
         data[name] = ActionData(name, np.concatenate(split["train"]), heldout,
                                 (len(split["train"]), len(split["heldout"])))
     if not data:
         raise ValueError(f"no continuous actions in {list(map(str, paths))}")
     return data
+
+
+def _group_by_dataset(by_task: dict[tuple[str, str], dict[str, list[np.ndarray]]]) -> dict[str, dict[str, list]]:
+    """One normaliser per dataset; a dataset whose tasks differ in action dim (dm-control: one
+    embodiment per task) gets one per task, keyed ``dataset/task`` (``ActionTokenizer.dataset_key``)."""
+    dims: dict[str, set[int]] = {}
+    for (dataset, _), split in by_task.items():
+        dims.setdefault(dataset, set()).update(a.shape[1] for a in split["train"] + split["heldout"])
+    parts: dict[str, dict[str, list]] = {}
+    for (dataset, task), split in sorted(by_task.items()):
+        key = dataset if len(dims[dataset]) == 1 else f"{dataset}/{task}"
+        merged = parts.setdefault(key, {"train": [], "heldout": []})
+        merged["train"] += split["train"]
+        merged["heldout"] += split["heldout"]
+    return parts
 
 
 def lr_factor(step: int, total: int, warmup_fraction: float) -> float:
