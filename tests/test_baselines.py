@@ -211,6 +211,11 @@ def test_patch_cnn_embeds_one_grid_cell_per_patch():
     net = PatchCNN(space, features_dim=32, patch=7)
     assert net.cnn[0](torch.zeros(1, 3, 56, 56)).shape[-2:] == (8, 8)
     assert net(torch.zeros(2, 3, 56, 56)).shape == (2, 32)
+    normed = PatchCNN(space, features_dim=32, patch=7, layer_norm=True)
+    embedding = normed.cnn[1](normed.cnn[0](torch.rand(2, 3, 56, 56)))
+    # One normalisation over each frame's 32 x 8 x 8 patch embeddings (LayerNorm starts as identity affine).
+    assert torch.allclose(embedding.mean(dim=(1, 2, 3)), torch.zeros(2), atol=1e-5)
+    assert torch.allclose(embedding.std(dim=(1, 2, 3), unbiased=False), torch.ones(2), atol=1e-3)
 
 
 # -- privileged-state experts (dm-control has no scripted expert) ---------------------------------
@@ -262,4 +267,45 @@ def test_domains_without_a_state_say_so():
     env = gym.make("gea/BabyAI-GoToRedBall-v0")
     with pytest.raises(gea_envs.ExpertUnavailableError, match="babyai exposes no privileged state"):
         gea_envs.privileged_state(env)
+    env.close()
+
+
+def _shipped_entries():
+    import yaml
+
+    from gea_agent.baselines.train import ALGOS, HYPERPARAMS_DIR
+
+    for algo in ALGOS:
+        for key in yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text()):
+            yield algo, key
+
+
+@pytest.mark.parametrize("algo, key", list(_shipped_entries()))
+def test_every_shipped_hyperparameter_entry_builds_a_training_config(algo, key):
+    import argparse
+
+    from gea_agent.baselines.train import build_config
+
+    benchmark, _, source = key.partition("-")
+    args = argparse.Namespace(benchmark=benchmark, task=[gea_envs.list_tasks(benchmark)[0]], algo=algo,
+                              split="train", hyperparams=None, observation=source or "rgb", timesteps=None,
+                              n_envs=None, render_size=None, seed=0)
+    config = build_config(args)
+    assert config.timesteps > 0 and config.n_envs >= 1 and config.render_size > 0
+    assert not set(config.algo_kwargs) & {"n_envs", "n_timesteps", "frame_stack", "render_size", "policy"}
+    getattr(__import__("stable_baselines3"), algo.upper())  # the algorithm exists
+    if source == "state":
+        assert config.policy == "MlpPolicy"
+
+
+def test_ppo_trains_on_procgen_with_its_shipped_hyperparameters(tmp_path):
+    pytest.importorskip("procgen", reason="needs the procgen extra")
+    out = tmp_path / "coinrun"
+    assert baselines(["train", "--benchmark", "procgen", "--task", "coinrun", "--timesteps", "512", "--n-envs", "2",
+                      "--no-progress", "--out", str(out)]) == 0
+    agent = make_agent(f"sb3:{out}")
+    env = gym.make("gea/Procgen-coinrun-v0", split="test")
+    obs, _ = env.reset(seed=0)
+    agent.reset(0, gea_envs.spec_of(env), env, seed=0)
+    assert agent.act([obs], [0])[0] in gea_envs.spec_of(env).text_actions
     env.close()

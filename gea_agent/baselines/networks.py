@@ -40,13 +40,19 @@ class PatchCNN(BaseFeaturesExtractor):
 
     With ``patch`` = the tile size of a grid world (BabyAI at 56 px: 7), each embedding is one
     cell, as in the BabyAI baselines' symbolic grids but learnt from pixels; cheap on a CPU.
+    ``layer_norm`` normalises the patch embeddings: BabyAI frames are mostly black with two or
+    three small objects, and without it behaviour cloning on expert frames sat at the majority
+    action for ~25 epochs (with it ~12; ``docs/baselines.md``).
     """
 
-    def __init__(self, observation_space: gym.spaces.Box, features_dim: int = 128, patch: int = 7):
+    def __init__(self, observation_space: gym.spaces.Box, features_dim: int = 128, patch: int = 7,
+                 layer_norm: bool = False):
         super().__init__(observation_space, features_dim)
-        channels = observation_space.shape[0]
+        channels, height, width = observation_space.shape
+        grid = (32, height // patch, width // patch)
         self.cnn = nn.Sequential(
-            nn.Conv2d(channels, 32, patch, stride=patch), nn.ReLU(),
+            nn.Conv2d(channels, 32, patch, stride=patch),
+            nn.LayerNorm(grid) if layer_norm else nn.Identity(), nn.ReLU(),
             nn.Conv2d(32, 64, 3, padding=1), nn.ReLU(),
             nn.Conv2d(64, 64, 3, padding=1, stride=2), nn.ReLU(),
             nn.Flatten(),

@@ -29,3 +29,33 @@ metaworld:
     learning_rate: 0.0003
     gamma: 0.99
     ent_coef: 0.0
+procgen:
+  # The Procgen paper's PPO (Cobbe et al. 2020: gamma 0.999, lr 5e-4, 3 epochs, 256-step rollouts,
+  # entropy 0.01) scaled down from 64 envs to what 2 CPU cores run; SB3's NatureCNN on 64x64.
+  default:
+    n_envs: 8
+    n_timesteps: 500000
+    render_size: 64
+    n_steps: 256
+    batch_size: 512
+    n_epochs: 3
+    learning_rate: 0.0005
+    gamma: 0.999
+    gae_lambda: 0.95
+    ent_coef: 0.01
+    clip_range: 0.2
+atari:
+  # rl-baselines3-zoo's Atari PPO; the env already repeats actions 4 frames and max-pools (Dopamine
+  # preprocessing, gea_envs/domains/atari.py), so only the 4-frame stack is added here.
+  default:
+    n_envs: 8
+    n_timesteps: 1000000
+    render_size: 84
+    frame_stack: 4
+    n_steps: 128
+    batch_size: 256
+    n_epochs: 4
+    learning_rate: 0.00025
+    clip_range: 0.1
+    vf_coef: 0.5
+    ent_coef: 0.01
