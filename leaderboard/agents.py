@@ -52,6 +52,29 @@ _REGISTRY: dict[str, AgentFactory] = {}
 _LAZY: dict[str, str] = {"sb3": "gea_agent.baselines.agent:SB3Agent", "gea": "gea_agent.mllm.agent:GEAAgent"}
 
 
+# What each scheme was trained on, for the "training budget" column of comparison tables.
+_DESCRIBE: dict[str, str] = {"sb3": "gea_agent.baselines.train:describe_run", "gea": "gea_agent.mllm.agent:describe"}
+_FIXED_DESCRIPTIONS = {"expert": "none (scripted, privileged simulator state)", "random": "none"}
+
+
+def describe_agent(spec: str) -> str:
+    """The training budget behind an agent spec, in words (``"not stated"`` where unknown).
+
+    Read from the agent's own files (an SB3 run's config and logs, a GEA checkpoint's run.json),
+    without building the agent.
+    """
+    name, _, arg = spec.strip().partition(":")
+    if name in _FIXED_DESCRIPTIONS and not arg:
+        return _FIXED_DESCRIPTIONS[name]
+    if name not in _DESCRIBE or not arg:
+        return "not stated"
+    module_name, _, attr = _DESCRIBE[name].partition(":")
+    try:
+        return str(getattr(importlib.import_module(module_name), attr)(arg))
+    except (ImportError, OSError, ValueError, KeyError) as err:
+        return f"not stated ({err})"
+
+
 def register_agent(name: str) -> Callable[[AgentFactory], AgentFactory]:
     """Register ``factory(arg)`` under ``name``; ``--agent name:arg`` (or ``name``) builds it."""
 

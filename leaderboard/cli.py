@@ -21,7 +21,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from gea_envs.benchmarks import BenchmarksConfigError, BenchmarksFile, load_benchmarks
-from leaderboard.agents import UnknownAgentError, make_agent
+from leaderboard.agents import UnknownAgentError, describe_agent, make_agent
 from leaderboard.metrics import benchmark_scores
 from leaderboard.report import RunScores, write_report
 from leaderboard.results import (
@@ -151,6 +151,7 @@ def command_run(args: argparse.Namespace) -> int:
         episodes={k: {t: episodes[k] for t in v} for k, v in tasks.items()},
         benchmarks_file=str(benchmarks.path), benchmarks_sha256=benchmarks.sha256,
         git_commit=git_commit(), packages=package_versions(), label=args.label, max_steps=args.max_steps,
+        training=describe_agent(args.agent),
     )
     if (out / "manifest.json").exists():
         previous = RunManifest.load(out)
@@ -205,7 +206,7 @@ def load_run(run_dir: Path, benchmarks: BenchmarksFile | None = None) -> tuple[R
         if record.video:  # relative to run_dir
             videos[(record.benchmark, record.task)].append(record.video)
     scores = benchmark_scores(records, benchmarks)
-    return manifest, RunScores(manifest.label or manifest.agent, scores, dict(videos), run_dir)
+    return manifest, RunScores(manifest.label or manifest.agent, scores, dict(videos), run_dir, manifest.training)
 
 
 def _meta(manifest: RunManifest) -> str:

@@ -21,6 +21,7 @@ class RunScores:
     benchmarks: list[BenchmarkScore]
     videos: dict[tuple[str, str], list[str]] | None = None  # (benchmark, task) -> relative paths
     root: Path | None = None
+    training: str | None = None  # the agent's training budget, from the run manifest
 
 
 @dataclass
@@ -70,6 +71,18 @@ def main_table(runs: list[RunScores]) -> Table:
         row += [_fmt(ref.paper), _prior(ref), f"{len(ref.tasks)} / {ref.paper_num_tasks or '–'}", ref.generalisation]
         rows.append(row)
     return Table("Zero-shot generalisation (score in %, mean over tasks [95% bootstrap CI])", headers, rows)
+
+
+def agents_table(runs: list[RunScores]) -> Table:
+    """One row per (run, benchmark): the agent, its training budget, mean and IQM with CIs."""
+    rows = []
+    for run in runs:
+        for score in run.benchmarks:
+            iqm = _fmt(score.iqm) + (f" [{score.iqm_ci[0]:.1f}, {score.iqm_ci[1]:.1f}]" if score.iqm_ci else "")
+            rows.append([run.label, run.training or "not stated", score.name, f"{len(score.tasks)} / {score.episodes}",
+                         _with_ci(score), iqm])
+    headers = ["Agent", "Training budget", "Benchmark", "Tasks / episodes", "Mean [95% CI]", "IQM [95% CI]"]
+    return Table("Agents (score in %; IQM and CIs from rliable's stratified bootstrap)", headers, rows)
 
 
 def task_table(runs: list[RunScores], benchmark: str) -> Table:
@@ -222,7 +235,7 @@ def html_page(runs: list[RunScores], tables: list[Table], plot_file: str | None,
 def write_report(runs: list[RunScores], out_dir: Path, title: str, meta: str = "") -> dict[str, Path]:
     """Write tables (md, csv, tex), the plot (png) and ``index.html`` into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    tables = [main_table(runs)]
+    tables = [main_table(runs), agents_table(runs)]
     keys: list[str] = []
     for run in runs:
         keys += [s.benchmark for s in run.benchmarks if s.benchmark not in keys]

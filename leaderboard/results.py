@@ -135,6 +135,7 @@ class RunManifest:
     python: str = field(default_factory=platform.python_version)
     label: str | None = None
     max_steps: int | None = None
+    training: str | None = None  # the agent's training budget in words (agents.describe_agent)
 
     def identity(self) -> dict[str, Any]:
         """What must match for a resumed run to be the same run."""

@@ -75,6 +75,8 @@ def test_ppo_trains_saves_and_runs_in_the_leaderboard(ppo_run, tmp_path):
                         "--episodes", "2", "--out", str(out), "--no-progress", "--video-episodes", "0"]) == 0
     records = read_records(out / "episodes.jsonl")
     assert len(records) == 2 and all(r.status == "ok" and r.length > 0 for r in records)
+    training = json.loads((out / "manifest.json").read_text())["training"]
+    assert training.startswith("PPO on RGB 40 px, 256 env steps (2 envs)")
 
 
 def test_sb3_agent_is_deterministic_and_text_valued(ppo_run):

@@ -273,6 +273,8 @@ def test_sft_checkpoint_runs_a_leaderboard_episode(tmp_path):
                         "--episodes", "1", "--workers", "1", "--out", str(tmp_path / "lb")]) == 0
     records = [json.loads(line) for line in (tmp_path / "lb" / "episodes.jsonl").read_text().splitlines()]
     assert len(records) == 1 and records[0]["status"] == "ok" and records[0]["length"] >= 1
+    training = json.loads((tmp_path / "lb" / "manifest.json").read_text())["training"]
+    assert training.startswith("SFT 3 updates x 4 spans, test backbone, on babyai expert data")
 
 
 def test_agent_errors_name_the_problem(tmp_path, model):

@@ -132,6 +132,21 @@ def test_compare_puts_runs_side_by_side(smoke_run, tmp_path, capsys):
     header = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| Category"))
     assert "| expert | random |" in header
     assert (tmp_path / "cmp" / "index.html").is_file()
+    # The agents table states each row's training budget (from the run manifests) beside mean and IQM.
+    text = (tmp_path / "cmp" / "results.md").read_text()
+    agents = text[text.index("### Agents"):].split("\n\n")[1].splitlines()
+    assert agents[0].startswith("| Agent | Training budget | Benchmark | Tasks / episodes | Mean [95% CI] | IQM")
+    assert agents[2].startswith("| expert | none (scripted, privileged simulator state) | BabyAI | 3 / 6 | 100.0")
+    assert [row for row in agents if row.startswith("| random |")] == [
+        next(row for row in agents if row.startswith("| random | none | BabyAI | 1 / 3 |"))]
+
+
+def test_agent_training_budgets_are_read_from_their_files(tmp_path):
+    from leaderboard.agents import describe_agent
+
+    assert describe_agent("random") == "none"
+    assert describe_agent("some.module:Factory") == "not stated"
+    assert describe_agent(f"sb3:{tmp_path}").startswith("not stated (")  # no config.json: said, not raised
 
 
 # -- reproducibility ---------------------------------------------------------------------------

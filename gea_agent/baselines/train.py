@@ -84,6 +84,24 @@ class TrainConfig:
         return data
 
 
+def describe_run(path: str | Path) -> str:
+    """A training run's budget in words, for the leaderboard's tables (``--agent sb3:DIR``)."""
+    import csv
+
+    root = Path(path)
+    config = json.loads((root / CONFIG_FILE).read_text())
+    steps, seconds = 0, 0.0
+    for log in sorted((root / "logs").glob("*/progress.csv")):
+        rows = list(csv.DictReader(log.open()))
+        if rows:
+            steps = max(steps, int(float(rows[-1]["time/total_timesteps"])))
+            seconds += float(rows[-1]["time/time_elapsed"])
+    sees = "privileged state" if config["observation"].get("source") == "state" else f"RGB {config['render_size']} px"
+    envs = f"{config['n_envs']} env" + ("s" if config["n_envs"] > 1 else "")
+    text = f"{config['algo'].upper()} on {sees}, {steps or config['timesteps']:,} env steps ({envs})"
+    return text + (f", {seconds / 60:.0f} min" if seconds else "")
+
+
 def default_policy(observation: Any) -> str:
     if observation.with_instruction:
         return "MultiInputPolicy"

@@ -30,6 +30,21 @@ def parse_agent_arg(arg: str) -> tuple[str, dict[str, float]]:
     return path, parsed
 
 
+def describe(arg: str) -> str:
+    """A checkpoint's SFT budget in words, for the leaderboard's tables (from gea-sft's run.json)."""
+    import json
+    from pathlib import Path
+
+    root = Path(parse_agent_arg(arg)[0])
+    run = json.loads((root / "run.json").read_text())["config"]
+    trained_on = json.loads((root / "gea.json").read_text()).get("info", {}).get("trained_on", [])
+    log = (root / "train_log.jsonl").read_text().splitlines() if (root / "train_log.jsonl").exists() else []
+    elapsed = json.loads(log[-1]).get("elapsed_s") if log else None
+    text = (f"SFT {run['steps']:,} updates x {run['batch_size'] * run['grad_accum']} spans, "
+            f"{run['backbone']} backbone, on {' + '.join(trained_on) or 'its'} expert data")
+    return text + (f", {elapsed / 60:.0f} min" if elapsed else "")
+
+
 class GEAAgent:
     def __init__(self, arg: str | None):
         if not arg:
