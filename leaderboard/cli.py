@@ -242,9 +242,10 @@ def command_compare(args: argparse.Namespace) -> int:
         files = write_report(scores, args.out, "GEA Suite leaderboard: comparison", meta)
         print(files["markdown"].read_text())
     else:
-        from leaderboard.report import main_table, task_table, to_markdown
+        from leaderboard.report import agents_table, main_table, task_table, to_markdown
 
         print(to_markdown(main_table(scores)))
+        print(to_markdown(agents_table(scores)))
         keys = list(dict.fromkeys(s.benchmark for run in scores for s in run.benchmarks))
         for key in keys:
             print(to_markdown(task_table(scores, key)))
