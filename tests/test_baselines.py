@@ -311,3 +311,19 @@ def test_ppo_trains_on_procgen_with_its_shipped_hyperparameters(tmp_path):
     agent.reset(0, gea_envs.spec_of(env), env, seed=0)
     assert agent.act([obs], [0])[0] in gea_envs.spec_of(env).text_actions
     env.close()
+
+
+def test_the_committed_sac_expert_swings_up_the_pole_on_a_test_episode():
+    pytest.importorskip("dm_control", reason="needs the dmc extra")
+    checkpoint = os.path.join(os.path.dirname(__file__), "..", "checkpoints", "sb3-dmc-cartpole-swingup-sac-state")
+    agent = make_agent(f"sb3:{checkpoint}")
+    env = gym.make("gea/DMC-cartpole-swingup-v0", split="test", render_size=16)
+    obs, info = env.reset(seed=123)
+    agent.reset(0, gea_envs.spec_of(env), env, seed=123)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(agent.act([obs], [0])[0])
+        done = terminated or truncated
+    # docs/baselines.md: returns 816-817 on the 10 leaderboard test episodes; success is >= 750.
+    assert info["success"] and info["episode_return"] > 780
+    env.close()
