@@ -25,6 +25,13 @@ if [[ $STAGE == all || $STAGE == data ]]; then
     --seed 0 --no-progress --out runs/sb3/dmc-cartpole-swingup-sac-state
   $BIN/gea-collect --benchmark dmc --tasks cartpole-swingup --expert sb3:runs/sb3/dmc-cartpole-swingup-sac-state \
     --split train --episodes 10 --render-size 64 --workers 1 --out runs/data/dmc-train-64 --quiet
+  # Disjoint held-out sets (run seed 1): 10% of so few episodes is too few actions to measure on.
+  $BIN/gea-collect --benchmark metaworld --split train --episodes 3 --render-size 64 --workers 2 --seed 1 --out runs/data/metaworld-heldout-64 --quiet
+  $BIN/gea-collect --benchmark dmc --tasks cartpole-swingup --expert sb3:runs/sb3/dmc-cartpole-swingup-sac-state \
+    --split train --episodes 2 --seed 1 --render-size 64 --out runs/data/dmc-heldout-64 --quiet
+  $BIN/gea-collect --benchmark highway --tasks racetrack --split train --episodes 2 --seed 1 --render-size 64 --out runs/data/highway-heldout-64 --quiet
+  $BIN/gea-collect --benchmark playtable --split train --episodes 1 --seed 1 --render-size 64 --out runs/data/playtable-heldout-64 --quiet
+  $BIN/gea-collect --benchmark maniskill --split train --episodes 3 --seed 1 --render-size 64 --out runs/data/maniskill-heldout-64 --quiet
 fi
 
 if [[ $STAGE == all || $STAGE == train ]]; then
@@ -33,6 +40,8 @@ fi
 
 if [[ $STAGE == all || $STAGE == eval ]]; then
   $BIN/python benchmarks/tokenizer_reconstruction.py --tokenizer $TOK --data "${DATA[@]}" --json $TOK/reconstruction.json
+  $BIN/python benchmarks/tokenizer_reconstruction.py --tokenizer $TOK --split all --json $TOK/reconstruction-seed1.json \
+    --data "${DATA[@]/train/heldout}"
   $BIN/python benchmarks/tokenizer_closed_loop.py --tokenizer $TOK --benchmark metaworld --episodes 3 --json $TOK/closed-loop-metaworld.json \
     --tasks reach push pick-place door-open drawer-open button-press peg-insert-side window-open plate-slide soccer
   $BIN/python benchmarks/tokenizer_closed_loop.py --tokenizer $TOK --benchmark maniskill --episodes 5 --render-size 64 \

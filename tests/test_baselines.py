@@ -90,6 +90,21 @@ def test_sb3_agent_is_deterministic_and_text_valued(ppo_run):
     env.close()
 
 
+def test_sampling_sb3_agent_is_seeded_per_episode(ppo_run):
+    agent = make_agent(f"sb3:{ppo_run},sample")
+    env = gym.make("gea/BabyAI-GoToRedBall-v0", split="test")
+    obs, _ = env.reset(seed=3)
+    runs = []
+    for seed in (5, 5, 6):
+        agent.reset(0, gea_envs.spec_of(env), env, seed=seed)
+        runs.append([agent.act([obs], [0])[0] for _ in range(30)])
+    assert runs[0] == runs[1] and runs[0] != runs[2]  # the untrained policy is near uniform
+    assert set(runs[0]) <= set(gea_envs.spec_of(env).text_actions) and len(set(runs[0])) > 2
+    with pytest.raises(UnknownAgentError, match="known: sample"):
+        make_agent(f"sb3:{ppo_run},greedy")
+    env.close()
+
+
 def test_sb3_agent_refuses_a_task_it_was_not_trained_on(ppo_run):
     agent = make_agent(f"sb3:{ppo_run}")
     env = gym.make("gea/BabyAI-Pickup-v0")

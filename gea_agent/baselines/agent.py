@@ -3,9 +3,11 @@
 Observations are converted exactly as in training (:mod:`gea_agent.baselines.adapters`): the
 frame is resized to the policy's ``render_size`` when the leaderboard renders at another size,
 frames are stacked per slot when the policy was trained with ``frame_stack``, and actions go
-back to text. The policy acts deterministically. A policy trained on the privileged state
-(``--observation state``) reads it from the env handle the runner passes to ``reset``, as the
-scripted experts do.
+back to text. The policy acts deterministically; ``sb3:DIR,sample`` samples its action
+distribution instead (text actions only), seeded per episode so runs repeat — deterministic
+grid-world policies tend to loop where the sampling policy they were trained as does not. A
+policy trained on the privileged state (``--observation state``) reads it from the env handle
+the runner passes to ``reset``, as the scripted experts do.
 """
 
 from __future__ import annotations
@@ -26,9 +28,13 @@ from gea_envs.core import Action, resize_rgb
 
 
 class SB3Agent:
-    def __init__(self, path: str | None):
-        if not path:
+    def __init__(self, arg: str | None):
+        if not arg:
             raise ValueError("the sb3 agent needs a training directory: --agent sb3:DIR")
+        path, *options = arg.split(",")
+        if any(option != "sample" for option in options):
+            raise ValueError(f"unknown sb3 agent option in {arg!r}; known: sample")
+        self.sample = "sample" in options
         root = Path(path)
         config_path = root / CONFIG_FILE
         model_path = root / MODEL_FILE if (root / MODEL_FILE).exists() else root / CHECKPOINT_FILE
@@ -38,7 +44,10 @@ class SB3Agent:
         self.observation = ObservationConfig(**self.config.observation)
         self.model = algo_class(self.config.algo).load(model_path, device="cpu")
         self.size = (self.config.render_size, self.config.render_size)
+        if self.sample and (self.config.action_type != "text" or self.config.algo != "ppo"):
+            raise ValueError("sb3:DIR,sample is for PPO policies over text actions (a Categorical to sample)")
         self._slots: dict[int, tuple[EmbodimentSpec, deque[Any] | None, gym.Env]] = {}
+        self._rngs: dict[int, np.random.Generator] = {}
 
     def reset(self, slot: int, spec: EmbodimentSpec, env: gym.Env, seed: int) -> None:
         config = self.config
@@ -49,6 +58,7 @@ class SB3Agent:
             raise ValueError(f"action space of {spec.benchmark}/{spec.task} differs from the policy's")
         stack = deque(maxlen=config.frame_stack) if config.frame_stack > 1 else None
         self._slots[slot] = (spec, stack, env)
+        self._rngs[slot] = np.random.default_rng(seed)
 
     def act(self, observations: Sequence[dict[str, Any]], slots: Sequence[int]) -> list[Action]:
         batch = [self._convert(obs, slot) for obs, slot in zip(observations, slots, strict=True)]
@@ -56,8 +66,19 @@ class SB3Agent:
             stacked: Any = {k: np.stack([b[k] for b in batch]) for k in batch[0]}
         else:
             stacked = np.stack(batch)
-        actions, _ = self.model.predict(stacked, deterministic=True)
+        if self.sample:
+            actions = self._sample(stacked, slots)
+        else:
+            actions, _ = self.model.predict(stacked, deterministic=True)
         return [action_to_env(a, self._slots[s][0]) for a, s in zip(actions, slots, strict=True)]
+
+    def _sample(self, batch: Any, slots: Sequence[int]) -> list[int]:
+        import torch
+
+        policy = self.model.policy
+        with torch.no_grad():
+            probs = policy.get_distribution(policy.obs_to_tensor(batch)[0]).distribution.probs.cpu().numpy()
+        return [int(self._rngs[s].choice(len(p), p=p / p.sum())) for p, s in zip(probs, slots, strict=True)]
 
     def _convert(self, obs: dict[str, Any], slot: int) -> Any:
         _, stack, env = self._slots[slot]

@@ -88,7 +88,7 @@ def describe_run(path: str | Path) -> str:
     """A training run's budget in words, for the leaderboard's tables (``--agent sb3:DIR``)."""
     import csv
 
-    root = Path(path)
+    root = Path(str(path).split(",")[0])  # agent options (",sample") follow the directory
     config = json.loads((root / CONFIG_FILE).read_text())
     steps, seconds = 0, 0.0
     for log in sorted((root / "logs").glob("*/progress.csv")):

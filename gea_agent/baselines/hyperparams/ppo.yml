@@ -16,8 +16,9 @@ babyai:
     gae_lambda: 0.95
     ent_coef: 0.01
     clip_range: 0.2
-    # 7x7 stride-7 patches = one embedding per grid cell at 56 px (networks.PatchCNN)
-    policy_kwargs: {features_extractor: patch_cnn, features_extractor_kwargs: {patch: 7, features_dim: 128}}
+    # 7x7 stride-7 patches = one embedding per grid cell at 56 px, layer-normed (networks.PatchCNN;
+    # docs/baselines.md: the configuration measured to learn GoToRedBallNoDists in 1M steps)
+    policy_kwargs: {features_extractor: patch_cnn, features_extractor_kwargs: {patch: 7, features_dim: 128, layer_norm: true}}
 metaworld:
   default:
     n_envs: 4
