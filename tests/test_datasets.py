@@ -476,3 +476,30 @@ def test_episode_dataset_concatenates_layouts(tmp_path):
     assert dataset[3].dataset == "lr" and dataset[0].is_text
     with pytest.raises(IndexError):
         dataset[4]
+
+
+def test_dmc_episodes_labelled_by_the_committed_sac_expert_load_back_identical(tmp_path):
+    """dm-control has no scripted expert: gea-collect --expert sb3:DIR records the SAC's pixel episodes."""
+    pytest.importorskip("dm_control", reason="needs the dmc extra")
+    pytest.importorskip("stable_baselines3", reason="needs the baselines extra")
+    from leaderboard.agents import make_agent
+
+    checkpoint = REPO / "checkpoints" / "sb3-dmc-cartpole-swingup-sac-state"
+    out = tmp_path / "dmc"
+    assert collect(out, "--benchmark", "dmc", "--tasks", "cartpole-swingup", "--episodes", "1", "--render-size", "16",
+                   "--expert", f"sb3:{checkpoint}") == 0
+    (ep,) = load_episodes(out)
+    assert ep.success and ep.length == 1000 and ep.actions.shape == (1000, 1)
+    env = gym.make("gea/DMC-cartpole-swingup-v0", split="train", render_size=16)
+    agent = make_agent(f"sb3:{checkpoint}")
+    obs, _ = env.reset(seed=ep.seed)
+    agent.reset(0, gea_envs.spec_of(env), env, ep.seed)
+    frames, actions = [obs["rgb"]], []
+    for _ in range(ep.length):
+        actions.append(agent.act([obs], [0])[0])
+        obs, *_ = env.step(actions[-1])
+        frames.append(obs["rgb"])
+    env.close()
+    np.testing.assert_array_equal(ep.frames, np.stack(frames))
+    np.testing.assert_array_equal(ep.actions, np.stack(actions))
+    assert read_manifest(out)["expert"] == f"sb3:{checkpoint}"
