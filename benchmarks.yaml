@@ -393,7 +393,7 @@ suites:
     split: test
     episodes: 2
     benchmarks:
-      babyai: [GoToRedBall, OpenDoorColor, PickupLoc]
+      babyai: [GoToRedBallNoDists, GoToRedBall, OpenDoorColor, PickupLoc]
       metaworld: [reach, drawer-open, button-press]
   paper:
     description: the paper's evaluation protocol (episodes per task as declared per benchmark)

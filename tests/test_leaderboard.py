@@ -68,7 +68,7 @@ def test_smoke_suite_writes_results_tables_plot_and_html(smoke_run):
 
 def test_smoke_table_numbers_match_a_direct_count_of_the_jsonl(smoke_run):
     lines = [json.loads(line) for line in (smoke_run / "episodes.jsonl").read_text().splitlines()]
-    assert len(lines) == 3 * 2 + 3 * 2  # smoke: 3 tasks x 2 episodes per benchmark
+    assert len(lines) == 4 * 2 + 3 * 2  # smoke: 4 BabyAI and 3 Meta-World tasks x 2 episodes
     with (smoke_run / "results.csv").open() as handle:
         benchmarks = {row["benchmark"]: row for row in csv.DictReader(handle)}
     with (smoke_run / "tasks.csv").open() as handle:
@@ -92,7 +92,8 @@ def test_manifest_records_provenance(smoke_run):
     assert manifest["agent"] == "expert" and manifest["seed"] == 0 and manifest["split"] == "test"
     assert len(manifest["benchmarks_sha256"]) == 64
     assert "gymnasium" in manifest["packages"] and manifest["command"]
-    assert manifest["episodes"]["babyai"] == {"GoToRedBall": 2, "OpenDoorColor": 2, "PickupLoc": 2}
+    assert manifest["episodes"]["babyai"] == {"GoToRedBallNoDists": 2, "GoToRedBall": 2, "OpenDoorColor": 2,
+                                              "PickupLoc": 2}
 
 
 def test_table_rebuilds_the_same_report_from_results(smoke_run, capsys):
@@ -136,7 +137,7 @@ def test_compare_puts_runs_side_by_side(smoke_run, tmp_path, capsys):
     text = (tmp_path / "cmp" / "results.md").read_text()
     agents = text[text.index("### Agents"):].split("\n\n")[1].splitlines()
     assert agents[0].startswith("| Agent | Training budget | Benchmark | Tasks / episodes | Mean [95% CI] | IQM")
-    assert agents[2].startswith("| expert | none (scripted, privileged simulator state) | BabyAI | 3 / 6 | 100.0")
+    assert agents[2].startswith("| expert | none (scripted, privileged simulator state) | BabyAI | 4 / 8 | 100.0")
     assert [row for row in agents if row.startswith("| random |")] == [
         next(row for row in agents if row.startswith("| random | none | BabyAI | 1 / 3 |"))]
 
