@@ -15,27 +15,34 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 
-class SmallCNN(BaseFeaturesExtractor):
-    """conv3x3(32)-pool-conv3x3(64)-pool-conv3x3(64)-pool -> linear(features_dim)."""
+class ConvFeatures(BaseFeaturesExtractor):
+    """A conv stack ending in ``Flatten``, then linear(features_dim) + ReLU: the shared tail."""
 
-    def __init__(self, observation_space: gym.spaces.Box, features_dim: int = 128):
+    def __init__(self, observation_space: gym.spaces.Box, features_dim: int, cnn: nn.Sequential):
         super().__init__(observation_space, features_dim)
-        channels = observation_space.shape[0]  # SB3 hands over channels-first images
-        self.cnn = nn.Sequential(
-            nn.Conv2d(channels, 32, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
-            nn.Conv2d(32, 64, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
-            nn.Conv2d(64, 64, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
-            nn.Flatten(),
-        )
+        self.cnn = cnn
         with torch.no_grad():
-            n_flat = self.cnn(torch.as_tensor(observation_space.sample()[None]).float()).shape[1]
+            n_flat = cnn(torch.as_tensor(observation_space.sample()[None]).float()).shape[1]
         self.linear = nn.Sequential(nn.Linear(n_flat, features_dim), nn.ReLU())
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         return self.linear(self.cnn(observations))
 
 
-class PatchCNN(BaseFeaturesExtractor):
+class SmallCNN(ConvFeatures):
+    """conv3x3(32)-pool-conv3x3(64)-pool-conv3x3(64)-pool -> linear(features_dim)."""
+
+    def __init__(self, observation_space: gym.spaces.Box, features_dim: int = 128):
+        channels = observation_space.shape[0]  # SB3 hands over channels-first images
+        super().__init__(observation_space, features_dim, nn.Sequential(
+            nn.Conv2d(channels, 32, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
+            nn.Conv2d(32, 64, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
+            nn.Conv2d(64, 64, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
+            nn.Flatten(),
+        ))
+
+
+class PatchCNN(ConvFeatures):
     """A ``patch``x``patch`` stride-``patch`` embedding, then two 3x3 convs -> linear(features_dim).
 
     With ``patch`` = the tile size of a grid world (BabyAI at 56 px: 7), each embedding is one
@@ -47,22 +54,15 @@ class PatchCNN(BaseFeaturesExtractor):
 
     def __init__(self, observation_space: gym.spaces.Box, features_dim: int = 128, patch: int = 7,
                  layer_norm: bool = False):
-        super().__init__(observation_space, features_dim)
         channels, height, width = observation_space.shape
         grid = (32, height // patch, width // patch)
-        self.cnn = nn.Sequential(
+        super().__init__(observation_space, features_dim, nn.Sequential(
             nn.Conv2d(channels, 32, patch, stride=patch),
             nn.LayerNorm(grid) if layer_norm else nn.Identity(), nn.ReLU(),
             nn.Conv2d(32, 64, 3, padding=1), nn.ReLU(),
             nn.Conv2d(64, 64, 3, padding=1, stride=2), nn.ReLU(),
             nn.Flatten(),
-        )
-        with torch.no_grad():
-            n_flat = self.cnn(torch.as_tensor(observation_space.sample()[None]).float()).shape[1]
-        self.linear = nn.Sequential(nn.Linear(n_flat, features_dim), nn.ReLU())
-
-    def forward(self, observations: torch.Tensor) -> torch.Tensor:
-        return self.linear(self.cnn(observations))
+        ))
 
 
 FEATURE_EXTRACTORS: dict[str, type[BaseFeaturesExtractor]] = {"small_cnn": SmallCNN, "patch_cnn": PatchCNN}
