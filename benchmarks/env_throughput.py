@@ -134,8 +134,9 @@ def raw_metaworld(task: str, size: tuple[int, int], seed: int) -> Runner:
     return Runner(step, lambda: close_metaworld_sim(sim), enter)
 
 
-def gea_env(env_id: str, size: tuple[int, int], seed: int) -> Runner:
-    env = gym.make(env_id, split="train", render_size=size)
+def gea_env(env_id: str, size: tuple[int, int] | None, seed: int) -> Runner:
+    """The gea env under random actions; ``size=None`` keeps the benchmark's render size."""
+    env = gym.make(env_id, split="train", **({} if size is None else {"render_size": size}))
     space = env.action_space
     rng = np.random.default_rng(seed)
     episode = [seed]

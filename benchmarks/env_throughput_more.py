@@ -34,10 +34,10 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
-from env_throughput import Runner, compare  # noqa: E402
+from env_throughput import Runner, compare, gea_env  # noqa: E402
 
 import gea_envs  # noqa: E402,F401  (registers gea/*)
-from gea_envs.core import TextActionSpace, as_render_size, resize_rgb  # noqa: E402
+from gea_envs.core import as_render_size, resize_rgb  # noqa: E402
 
 PROCGEN_TASKS = ("coinrun", "starpilot")
 ATARI_TASKS = ("Pong", "MsPacman")
@@ -151,31 +151,6 @@ def raw_dmc(task: str, size: tuple[int, int], seed: int) -> Runner:
 
     reset()
     return Runner(step, sim.close)
-
-
-def gea_env(env_id: str, size: tuple[int, int] | None, seed: int) -> Runner:
-    kwargs = {} if size is None else {"render_size": size}
-    env = gym.make(env_id, split="train", **kwargs)
-    space = env.action_space
-    rng = np.random.default_rng(seed)
-    episode = [seed]
-
-    def action() -> Any:
-        if isinstance(space, TextActionSpace):
-            return space.actions[int(rng.integers(space.n))]
-        return rng.uniform(-1.0, 1.0, size=space.shape).astype(np.float32)
-
-    def reset() -> None:
-        env.reset(seed=episode[0])
-        episode[0] += 1
-
-    def step() -> None:
-        _, _, terminated, truncated, _ = env.step(action())
-        if terminated or truncated:
-            reset()
-
-    reset()
-    return Runner(step, env.close)
 
 
 def main(argv: list[str] | None = None) -> None:
