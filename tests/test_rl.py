@@ -287,3 +287,29 @@ def test_an_interrupted_run_resumes_to_bit_identical_weights(checkpoint, tmp_pat
     assert rows("full") == rows("cut") and len(rows("full")) == 3
     with pytest.raises(ValueError, match="other settings"):
         train(rl_config(checkpoint, tmp_path / "cut", updates=3, lr=1e-4), log=lambda *a: None)
+
+
+def test_env_pool_restores_an_episode_by_replay_and_refuses_one_it_cannot_reproduce():
+    from gea_agent.rl.envs import EnvPool
+
+    ids = [f"gea/BabyAI-{LEVEL}-v0", "gea/BabyAI-GoToLocalS8N7-v0"]
+    pool = EnvPool(ids, render_size=32)
+    observations = pool.reset({0: 11, 1: 12})
+    for action in ("turn left", "move forward", "turn right"):
+        for slot, (obs, *_rest) in enumerate(pool.step([action, "move forward"])):
+            observations[slot] = obs
+    records = pool.records()
+    assert records == [{"seed": 11, "actions": ["turn left", "move forward", "turn right"]},
+                       {"seed": 12, "actions": ["move forward"] * 3}]
+    saved = [observations[0], observations[1]]
+    fresh = EnvPool(ids, render_size=32)
+    fresh.restore(records, saved)  # replays, and checks the frame and instruction bit for bit
+    assert fresh.records() == records
+    after = [r[0]["rgb"] for r in fresh.step(["move forward", "turn left"])]
+    expected = [r[0]["rgb"] for r in pool.step(["move forward", "turn left"])]
+    assert all(np.array_equal(x, y) for x, y in zip(after, expected, strict=True))
+    wrong = [dict(saved[0], rgb=saved[0]["rgb"] ^ 1), saved[1]]  # a frame the replay does not reach
+    with pytest.raises(ValueError, match="not deterministic"):
+        EnvPool(ids, render_size=32).restore(records, wrong)
+    with pytest.raises(ValueError, match="2 env records"):
+        EnvPool(ids[:1], render_size=32).restore(records, saved)

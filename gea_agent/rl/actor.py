@@ -157,8 +157,9 @@ class GEAActorCritic(nn.Module):
             else:
                 tokenizer = self.model.action_tokenizer
                 if tokenizer is None or spec.benchmark not in tokenizer.stats:
+                    known = sorted(tokenizer.stats) if tokenizer is not None else "none: the model has no tokenizer"
                     raise ValueError(f"{spec.benchmark}/{spec.task} has continuous actions the model's action "
-                                     "tokenizer has no statistics for")
+                                     f"tokenizer has no statistics for (it has: {known})")
                 made = ContinuousConstraint.from_tokenizer(tokenizer)
             self._constraints[key] = made
         return self._constraints[key]

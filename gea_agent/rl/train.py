@@ -19,20 +19,20 @@ import argparse
 import csv
 import json
 import math
-import pickle
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch
 
 from gea_agent.rl.actor import LORA_TARGET, GEAActorCritic, Sample
+from gea_agent.rl.envs import EnvPool, ProcessEnvPool, make_pool
 from gea_agent.rl.ppo import explained_variance, gae, ppo_policy_loss
 
 STATE_DIR, STATE_FILE, LOG_FILE, MODEL_DIR = "train_state", "state.pt", "log.csv", "model"
+RECORD_FILE = "rl_run.json"  # in MODEL_DIR: the budget behind the checkpoint (gea_agent.mllm.agent.describe)
 
 
 @dataclass
@@ -40,7 +40,8 @@ class RLConfig:
     init: str  # the GEA checkpoint to start from (a directory or a shipped name such as "tiny")
     out: str
     env_ids: list[str] = field(default_factory=lambda: ["gea/BabyAI-GoToRedBallNoDists-v0"])
-    envs_per_task: int = 4  # the paper runs 6 per GPU (appendix); in-process and batched here
+    envs_per_task: int = 4  # the paper runs 6 per GPU (appendix); batched through one policy forward
+    env_workers: int = 0  # 0: envs step in the trainer's process; N: in N worker processes (same results)
     split: str = "train"
     render_size: int | None = None  # None: the env's default (the model resizes to its image size)
     updates: int = 100
@@ -74,21 +75,38 @@ class RLConfig:
 
     def identity(self) -> dict[str, Any]:
         """The settings a resume must share (not the budget or the bookkeeping)."""
-        return {k: v for k, v in asdict(self).items() if k not in ("updates", "save_every", "threads", "out")}
+        bookkeeping = ("updates", "save_every", "threads", "out", "env_workers")
+        return {k: v for k, v in asdict(self).items() if k not in bookkeeping}
 
 
-def make_envs(config: RLConfig) -> tuple[list[gym.Env], list[int]]:
-    import gea_envs  # noqa: F401  (registers gea/*)
+def make_envs(config: RLConfig) -> tuple[EnvPool | ProcessEnvPool, list[int]]:
+    """The pool of ``envs_per_task`` envs of each task (slot order: task-major) and each slot's task."""
+    tasks = [task for task in range(len(config.env_ids)) for _ in range(config.envs_per_task)]
+    pool = make_pool([config.env_ids[t] for t in tasks], config.split, config.render_size, config.env_workers)
+    return pool, tasks
 
-    envs, tasks = [], []
+
+def check_embodiments(actor: GEAActorCritic, specs: list[Any], config: RLConfig) -> None:
+    """Fail before the first step, naming the fix, when the checkpoint cannot act in one of the envs."""
     for task, env_id in enumerate(config.env_ids):
-        for _ in range(config.envs_per_task):
-            kwargs: dict[str, Any] = {"split": config.split}
-            if config.render_size is not None:
-                kwargs["render_size"] = config.render_size
-            envs.append(gym.make(env_id, **kwargs))
-            tasks.append(task)
-    return envs, tasks
+        spec = specs[task * config.envs_per_task]
+        try:
+            actor.constraint(spec)
+        except ValueError as err:
+            raise ValueError(f"{config.init} cannot act in {env_id}: {err}. Start from a checkpoint whose action "
+                             f"tokenizer was trained with {spec.benchmark} actions (docs/rl.md, 'Home')") from err
+
+
+def sft_loss_on(actor: GEAActorCritic, batch: dict[str, torch.Tensor], seed: int) -> torch.Tensor:
+    """The SFT loss of ``batch``, its LoRA dropout drawn from its own seeded stream.
+
+    The global torch RNG (the PPO forwards' dropout) is left where it was, so adding the SFT
+    term (or only monitoring it, at weight 0) does not change PPO's random draws.
+    """
+    device = actor.model.device
+    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+        torch.manual_seed(seed)
+        return actor.model(batch)
 
 
 def load_actor(config: RLConfig) -> GEAActorCritic:
@@ -140,6 +158,18 @@ def save_state(path: Path, **state: Any) -> None:
     tmp.replace(path)  # a crash while writing leaves the previous checkpoint intact
 
 
+def start_episodes(pool: EnvPool | ProcessEnvPool, actor: GEAActorCritic, specs: list[Any], tasks: list[int],
+                   seeds: np.random.Generator, slots: list[int]) -> dict[int, dict[str, Any]]:
+    """New episodes in ``slots``: per slot (in order) an env reset seed, then the actor's sampling seed."""
+    if not slots:
+        return {}
+    drawn = {slot: (int(seeds.integers(2**31)), int(seeds.integers(2**31))) for slot in slots}
+    first = pool.reset({slot: env_seed for slot, (env_seed, _) in drawn.items()})
+    for slot, (_, actor_seed) in drawn.items():
+        actor.start(slot, specs[slot], first[slot]["instruction"], tasks[slot], actor_seed)
+    return first
+
+
 def train(config: RLConfig, log: Any = print) -> Path:
     torch.set_num_threads(config.threads)
     out = Path(config.out)
@@ -158,12 +188,11 @@ def train(config: RLConfig, log: Any = print) -> Path:
     critic = [*actor.value_mlp.parameters(), *actor.popart.parameters()]
     optimizer = torch.optim.AdamW([{"params": lora, "lr": config.lr}, {"params": critic, "lr": config.value_lr}],
                                   weight_decay=config.weight_decay)  # constant lr: no schedule (paper)
-    envs, env_tasks = make_envs(config)
-    import gea_envs
-
-    specs = [gea_envs.spec_of(env) for env in envs]
+    pool, env_tasks = make_envs(config)
+    specs = pool.specs()
+    check_embodiments(actor, specs, config)
     task_names = [env_id.removeprefix("gea/").removesuffix("-v0") for env_id in config.env_ids]
-    num_envs, steps = len(envs), config.rollout
+    num_envs, steps = len(pool), config.rollout
     batch_size = num_envs * steps
     if batch_size < config.minibatches:
         raise ValueError(f"{batch_size} samples per rollout cannot fill {config.minibatches} minibatches")
@@ -178,7 +207,7 @@ def train(config: RLConfig, log: Any = print) -> Path:
 
     # -- fresh start or exact resume ---------------------------------------------------------------------
     state_path = out / STATE_DIR / STATE_FILE
-    start_update, sft_index = 0, 0
+    start_update, sft_index, wall_s = 0, 0, 0.0
     ep_return, ep_length = np.zeros(num_envs), np.zeros(num_envs, dtype=np.int64)
     if state_path.is_file():
         state = torch.load(state_path, weights_only=False)
@@ -186,8 +215,10 @@ def train(config: RLConfig, log: Any = print) -> Path:
         if missing.unexpected_keys:
             raise ValueError(f"train_state holds unknown tensors {missing.unexpected_keys[:3]}")
         optimizer.load_state_dict(state["optimizer"])
-        envs = pickle.loads(state["envs"])
+        if not isinstance(state["envs"], list):
+            raise ValueError(f"{state_path} holds pickled envs (an older gea-rl): it cannot resume; use another --out")
         observations = state["observations"]
+        pool.restore(state["envs"], observations)  # fresh envs, reset with their seeds, actions replayed and checked
         for slot, saved in enumerate(state["slots"]):
             actor.start(slot, specs[slot], "", env_tasks[slot], 0)
             slot_state = actor.slots[slot]
@@ -197,14 +228,12 @@ def train(config: RLConfig, log: Any = print) -> Path:
         seeds.bit_generator.state = state["seeds"]
         ep_return, ep_length = state["ep_return"], state["ep_length"]
         start_update, sft_index = int(state["update"]), int(state["sft_index"])
+        wall_s = float(state.get("wall_s", 0.0))
         torch.set_rng_state(state["torch_rng"])
         log(f"resuming {out} after update {start_update}")
     else:
-        observations = []
-        for slot, env in enumerate(envs):
-            obs, _ = env.reset(seed=int(seeds.integers(2**31)))
-            actor.start(slot, specs[slot], obs["instruction"], env_tasks[slot], int(seeds.integers(2**31)))
-            observations.append(obs)
+        first = start_episodes(pool, actor, specs, env_tasks, seeds, list(range(num_envs)))
+        observations = [first[slot] for slot in range(num_envs)]
     columns = ["update", "global_step", "steps_per_s", "rollout_steps_per_s", "episodes", "return", "success",
                "entropy", "policy_loss", "value_loss", "sft_loss", "approx_kl", "clip_fraction", "explained_variance"]
     for name in task_names:
@@ -213,99 +242,108 @@ def train(config: RLConfig, log: Any = print) -> Path:
     slots = list(range(num_envs))
     tasks_t = torch.tensor(env_tasks)
 
-    for update in range(start_update + 1, config.updates + 1):
-        started = time.perf_counter()
-        # -- rollout: sample constrained actions, step every env in-process --------------------------------
-        actor.eval()  # no LoRA dropout while acting: the stored log-probs are the policy's
-        samples: list[Sample] = []
-        rewards, ends = torch.zeros(steps, num_envs), torch.zeros(steps, num_envs)
-        values, log_probs = torch.zeros(steps, num_envs), torch.zeros(steps, num_envs)
-        finished: list[tuple[int, float, float]] = []  # (task, return, success)
-        for t in range(steps):
-            step = actor.act(slots, [o["rgb"] for o in observations], prefix_cache=config.prefix_cache)
-            samples += step.samples
-            values[t], log_probs[t] = step.values, step.log_probs
-            for slot, (env, action) in enumerate(zip(envs, step.actions, strict=True)):
-                obs, reward, terminated, truncated, info = env.step(action)
-                rewards[t, slot] = float(reward)
-                ep_return[slot] += float(reward)
-                ep_length[slot] += 1
-                if terminated or truncated:
-                    ends[t, slot] = 1.0
-                    finished.append((env_tasks[slot], float(ep_return[slot]), float(info.get("success", False))))
-                    ep_return[slot], ep_length[slot] = 0.0, 0
-                    obs, _ = env.reset(seed=int(seeds.integers(2**31)))
-                    actor.start(slot, specs[slot], obs["instruction"], env_tasks[slot], int(seeds.integers(2**31)))
-                observations[slot] = obs
-        last_values = actor.value(slots, [o["rgb"] for o in observations])
-        rollout_time = time.perf_counter() - started
+    try:
+        for update in range(start_update + 1, config.updates + 1):
+            started = time.perf_counter()
+            # -- rollout: sample constrained actions, step every env (in process or in the workers) --------------
+            actor.eval()  # no LoRA dropout while acting: the stored log-probs are the policy's
+            samples: list[Sample] = []
+            rewards, ends = torch.zeros(steps, num_envs), torch.zeros(steps, num_envs)
+            values, log_probs = torch.zeros(steps, num_envs), torch.zeros(steps, num_envs)
+            finished: list[tuple[int, float, float]] = []  # (task, return, success)
+            for t in range(steps):
+                step = actor.act(slots, [o["rgb"] for o in observations], prefix_cache=config.prefix_cache)
+                samples += step.samples
+                values[t], log_probs[t] = step.values, step.log_probs
+                ended = []
+                for slot, (obs, reward, terminated, truncated, info) in enumerate(pool.step(step.actions)):
+                    rewards[t, slot] = reward
+                    ep_return[slot] += reward
+                    ep_length[slot] += 1
+                    observations[slot] = obs
+                    if terminated or truncated:
+                        ends[t, slot] = 1.0
+                        finished.append((env_tasks[slot], float(ep_return[slot]), float(info.get("success", False))))
+                        ep_return[slot], ep_length[slot] = 0.0, 0
+                        ended.append(slot)
+                for slot, obs in start_episodes(pool, actor, specs, env_tasks, seeds, ended).items():
+                    observations[slot] = obs
+            last_values = actor.value(slots, [o["rgb"] for o in observations])
+            rollout_time = time.perf_counter() - started
 
-        # -- advantages, then PopArt statistics (the outputs they rescale stay the same) --------------------
-        advantages, returns = gae(rewards, values, ends, last_values, config.gamma, config.gae_lambda)
-        flat_tasks = tasks_t.repeat(steps)  # samples are step-major: sample i is env i % num_envs
-        actor.popart.update(returns.flatten(), flat_tasks)
-        flat_adv, flat_returns, flat_logp = advantages.flatten(), returns.flatten(), log_probs.flatten()
-        targets = actor.popart.normalize(flat_returns, flat_tasks).float()
+            # -- advantages, then PopArt statistics (the outputs they rescale stay the same) --------------------
+            advantages, returns = gae(rewards, values, ends, last_values, config.gamma, config.gae_lambda)
+            flat_tasks = tasks_t.repeat(steps)  # samples are step-major: sample i is env i % num_envs
+            actor.popart.update(returns.flatten(), flat_tasks)
+            flat_adv, flat_returns, flat_logp = advantages.flatten(), returns.flatten(), log_probs.flatten()
+            targets = actor.popart.normalize(flat_returns, flat_tasks).float()
 
-        # -- PPO epochs ------------------------------------------------------------------------------------
-        actor.train()
-        order = torch.Generator().manual_seed(config.seed * 1_000_003 + update)
-        stats: dict[str, list[float]] = {k: [] for k in ("policy_loss", "value_loss", "entropy", "approx_kl",
-                                                          "clip_fraction", "sft_loss")}
-        predicted = torch.zeros(batch_size)
-        for _epoch in range(config.epochs):
-            for chunk in torch.randperm(batch_size, generator=order).chunk(config.minibatches):
-                new_logp, entropy, new_values = actor.evaluate([samples[i] for i in chunk.tolist()])
-                adv = flat_adv[chunk]
-                if config.norm_adv and len(chunk) > 1:
-                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-                policy_loss, pstats = ppo_policy_loss(new_logp, flat_logp[chunk], adv, config.clip)
-                value_loss = 0.5 * (new_values - targets[chunk]).pow(2).mean()
-                loss = policy_loss + config.vf_coef * value_loss - config.ent_coef * entropy.mean()
-                if sft_sampler is not None:
-                    spans = [sft_sampler.sample(sft_index + k) for k in range(config.sft_batch_size)]
-                    sft_index += config.sft_batch_size
-                    sft_loss = actor.model(make_batch(actor.model, spans)[0])
-                    loss = loss + config.sft_coef * sft_loss
-                    stats["sft_loss"].append(float(sft_loss.detach()))
-                optimizer.zero_grad()
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_([*lora, *critic], config.max_grad_norm)
-                optimizer.step()
-                predicted[chunk] = new_values.detach()
-                for key, value in (("policy_loss", policy_loss), ("value_loss", value_loss),
-                                   ("entropy", entropy.mean())):
-                    stats[key].append(float(value.detach()))
-                stats["approx_kl"].append(pstats.approx_kl)
-                stats["clip_fraction"].append(pstats.clip_fraction)
-        actor.refresh_prefixes()  # LoRA moved: every episode's prompt cache is stale
+            # -- PPO epochs ------------------------------------------------------------------------------------
+            actor.train()
+            order = torch.Generator().manual_seed(config.seed * 1_000_003 + update)
+            stats: dict[str, list[float]] = {k: [] for k in ("policy_loss", "value_loss", "entropy", "approx_kl",
+                                                              "clip_fraction", "sft_loss")}
+            predicted = torch.zeros(batch_size)
+            for _epoch in range(config.epochs):
+                for chunk in torch.randperm(batch_size, generator=order).chunk(config.minibatches):
+                    new_logp, entropy, new_values = actor.evaluate([samples[i] for i in chunk.tolist()])
+                    adv = flat_adv[chunk]
+                    if config.norm_adv and len(chunk) > 1:
+                        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                    policy_loss, pstats = ppo_policy_loss(new_logp, flat_logp[chunk], adv, config.clip)
+                    value_loss = 0.5 * (new_values - targets[chunk]).pow(2).mean()
+                    loss = policy_loss + config.vf_coef * value_loss - config.ent_coef * entropy.mean()
+                    if sft_sampler is not None:  # the joint loss L_PPO + lambda L_SFT (at lambda 0: only logged)
+                        spans = [sft_sampler.sample(sft_index + k) for k in range(config.sft_batch_size)]
+                        with torch.set_grad_enabled(config.sft_coef != 0):
+                            sft_loss = sft_loss_on(actor, make_batch(actor.model, spans)[0],
+                                                   seed=config.seed * 1_000_003 + sft_index)
+                        sft_index += config.sft_batch_size
+                        if config.sft_coef != 0:
+                            loss = loss + config.sft_coef * sft_loss
+                        stats["sft_loss"].append(float(sft_loss.detach()))
+                    optimizer.zero_grad()
+                    loss.backward()
+                    torch.nn.utils.clip_grad_norm_([*lora, *critic], config.max_grad_norm)
+                    optimizer.step()
+                    predicted[chunk] = new_values.detach()
+                    for key, value in (("policy_loss", policy_loss), ("value_loss", value_loss),
+                                       ("entropy", entropy.mean())):
+                        stats[key].append(float(value.detach()))
+                    stats["approx_kl"].append(pstats.approx_kl)
+                    stats["clip_fraction"].append(pstats.clip_fraction)
+            actor.refresh_prefixes()  # LoRA moved: every episode's prompt cache is stale
 
-        # -- log, checkpoint ---------------------------------------------------------------------------------
-        elapsed = time.perf_counter() - started
-        row: dict[str, float] = {"update": update, "global_step": update * batch_size,
-                                 "steps_per_s": batch_size / elapsed, "rollout_steps_per_s": batch_size / rollout_time,
-                                 "episodes": len(finished),
-                                 "return": float(np.mean([f[1] for f in finished])) if finished else float("nan"),
-                                 "success": float(np.mean([f[2] for f in finished])) if finished else float("nan"),
-                                 "explained_variance": explained_variance(predicted, targets)}
-        row.update({k: float(np.mean(v)) if v else float("nan") for k, v in stats.items()})
-        for task, name in enumerate(task_names):
-            mine = [f for f in finished if f[0] == task]
-            row[f"return/{name}"] = float(np.mean([f[1] for f in mine])) if mine else float("nan")
-            row[f"success/{name}"] = float(np.mean([f[2] for f in mine])) if mine else float("nan")
-            row[f"popart_mean/{name}"] = float(actor.popart.mean[task])
-            row[f"popart_std/{name}"] = float(actor.popart.std[task])
-        logger.write(row)
-        log(f"update={update} steps={update * batch_size} return={row['return']:.3f} success={row['success']:.2f} "
-            f"entropy={row['entropy']:.3f} kl={row['approx_kl']:.4f} value_loss={row['value_loss']:.4f} "
-            f"steps/s={row['steps_per_s']:.1f}")
-        if update % config.save_every == 0 or update == config.updates:
-            save_state(state_path, update=update, actor=actor.trainable_state(), optimizer=optimizer.state_dict(),
-                       envs=pickle.dumps(envs), observations=observations, seeds=seeds.bit_generator.state,
-                       slots=[{"prompt_ids": s.prompt_ids, "history": list(s.history),
-                               "generator": s.generator.get_state()} for s in (actor.slots[i] for i in slots)],
-                       ep_return=ep_return, ep_length=ep_length, sft_index=sft_index,
-                       torch_rng=torch.get_rng_state())
+            # -- log, checkpoint ---------------------------------------------------------------------------------
+            elapsed = time.perf_counter() - started
+            wall_s += elapsed
+            row: dict[str, float] = {"update": update, "global_step": update * batch_size,
+                                     "steps_per_s": batch_size / elapsed,
+                                     "rollout_steps_per_s": batch_size / rollout_time,
+                                     "episodes": len(finished),
+                                     "return": float(np.mean([f[1] for f in finished])) if finished else float("nan"),
+                                     "success": float(np.mean([f[2] for f in finished])) if finished else float("nan"),
+                                     "explained_variance": explained_variance(predicted, targets)}
+            row.update({k: float(np.mean(v)) if v else float("nan") for k, v in stats.items()})
+            for task, name in enumerate(task_names):
+                mine = [f for f in finished if f[0] == task]
+                row[f"return/{name}"] = float(np.mean([f[1] for f in mine])) if mine else float("nan")
+                row[f"success/{name}"] = float(np.mean([f[2] for f in mine])) if mine else float("nan")
+                row[f"popart_mean/{name}"] = float(actor.popart.mean[task])
+                row[f"popart_std/{name}"] = float(actor.popart.std[task])
+            logger.write(row)
+            log(f"update={update} steps={update * batch_size} return={row['return']:.3f} success={row['success']:.2f} "
+                f"entropy={row['entropy']:.3f} kl={row['approx_kl']:.4f} value_loss={row['value_loss']:.4f} "
+                f"steps/s={row['steps_per_s']:.1f}")
+            if update % config.save_every == 0 or update == config.updates:
+                save_state(state_path, update=update, actor=actor.trainable_state(), optimizer=optimizer.state_dict(),
+                           envs=pool.records(), observations=observations, seeds=seeds.bit_generator.state,
+                           slots=[{"prompt_ids": s.prompt_ids, "history": list(s.history),
+                                   "generator": s.generator.get_state()} for s in (actor.slots[i] for i in slots)],
+                           ep_return=ep_return, ep_length=ep_length, sft_index=sft_index,
+                           torch_rng=torch.get_rng_state(), wall_s=wall_s)
+    finally:
+        pool.close()  # the worker processes too, also when training stops with an error
 
     # -- the result: a plain GEA checkpoint with LoRA merged in ---------------------------------------------
     from gea_agent.checkpoints import resolve_checkpoint
@@ -313,8 +351,11 @@ def train(config: RLConfig, log: Any = print) -> Path:
 
     merged = actor.merged_model(GEAModel.load(resolve_checkpoint("gea", config.init)))
     merged.save(out / MODEL_DIR)
-    for env in envs:
-        env.close()
+    record = {"format": "gea-rl/1", "init": config.init, "env_ids": config.env_ids, "split": config.split,
+              "envs_per_task": config.envs_per_task, "updates": config.updates,
+              "env_steps": config.updates * batch_size, "wall_s": round(wall_s, 1), "sft_data": config.sft_data,
+              "sft_coef": config.sft_coef if config.sft_data else 0.0, "lora_r": config.lora_r}
+    (out / MODEL_DIR / RECORD_FILE).write_text(json.dumps(record, indent=1))
     log(f"wrote {out / MODEL_DIR} (--agent gea:{out / MODEL_DIR})")
     return out / MODEL_DIR
 
