@@ -13,13 +13,14 @@ import numpy as np
 import pytest
 
 import gea_envs
-from gea_envs import ExpertUnavailableError, InvalidActionError, MissingDependencyError, TextActionSpace, spec_of
+from gea_envs import InvalidActionError, MissingDependencyError, TextActionSpace, spec_of
 
 pytest.importorskip("highway_env", reason="needs the highway extra")
 from env_checks import strict_check_env
 
 from gea_envs.domains import highway as highway_domain  # noqa: E402
 from gea_envs.domains.highway import TASKS  # noqa: E402
+from gea_envs.domains.highway_parking import PRE_GOAL, SAMPLE, dubins_csc, inside_walls, plan_parking_path  # noqa: E402
 
 HIGHWAY = "gea/Highway-highway-fast-v0"
 ROUNDABOUT = "gea/Highway-roundabout-v0"
@@ -29,8 +30,9 @@ META = ("change lane left", "idle", "change lane right", "faster", "slower")
 
 # Measured expert success on test seeds 0-19 (racetrack: 0-4, 1500-step episodes), see
 # docs/domains.md: highway-fast, merge, roundabout 20/20, intersection 17/20 (one crash, two
-# misses of the 13 s limit while yielding), racetrack 5/5. The slow sweep checks these floors.
-EXPERT_FLOORS = {"highway-fast": 0.95, "merge": 0.95, "roundabout": 0.95, "intersection": 0.8, "racetrack": 0.8}
+# misses of the 13 s limit while yielding), racetrack 5/5, parking 20/20. The slow sweep checks these floors.
+EXPERT_FLOORS = {"highway-fast": 0.95, "merge": 0.95, "roundabout": 0.95, "intersection": 0.8, "racetrack": 0.8,
+                 "parking": 0.9}
 
 
 
@@ -204,9 +206,76 @@ def test_racetrack_expert_keeps_the_car_on_the_track(make_env):
         assert not terminated and not info["crashed"]
 
 
-def test_parking_has_no_expert(make_env):
-    with pytest.raises(ExpertUnavailableError, match="SAC"):
-        gea_envs.make_expert(make_env("gea/Highway-parking-v0"))
+@pytest.mark.parametrize("turns", [(1, 1), (1, -1), (-1, 1), (-1, -1)])
+def test_dubins_path_ends_at_the_end_pose(turns):
+    start, end = np.array([0.0, 0.0]), np.array([30.0, 10.0])
+    path = dubins_csc(start, 2.5, end, np.pi / 2, turns)
+    assert path is not None
+    points, length = path
+    np.testing.assert_allclose(points[-1], end, atol=1e-6)
+    # The path arrives heading along the end pose's heading, with its points ~SAMPLE apart.
+    last = points[-1] - points[-2]
+    assert np.arctan2(last[1], last[0]) == pytest.approx(np.pi / 2, abs=0.05)
+    steps = np.linalg.norm(np.diff(np.concatenate([start[None], points]), axis=0), axis=1)
+    assert steps.max() <= SAMPLE + 1e-6
+    assert steps.sum() == pytest.approx(length, rel=0.01)
+
+
+def test_inner_dubins_tangent_needs_apart_circles():
+    # Turning back on the spot: the start's left circle and the end's right one overlap, no LSR exists.
+    assert dubins_csc(np.zeros(2), 0.0, np.array([0.5, 0.0]), np.pi, (1, -1)) is None
+
+
+def test_parking_plan_keeps_off_the_walls():
+    # From (20, -5) facing the right wall, the shortest Dubins path (RSL, 55 m) swings out past the
+    # wall; the plan takes the shortest one inside (LSL, 63 m).
+    start, goal = np.array([20.0, -5.0]), np.array([22.0, 14.0])
+    pre_goal = goal - np.array([0.0, PRE_GOAL])
+    shortest, _ = dubins_csc(start, 0.0, pre_goal, np.pi / 2, (-1, 1))
+    assert not inside_walls(shortest)
+    path = plan_parking_path(start, 0.0, goal, np.pi / 2)
+    at_goal = int(np.argmin(np.linalg.norm(path - goal, axis=1)))
+    assert np.linalg.norm(path[at_goal] - goal) < SAMPLE
+    # Up to the goal (the episode ends there on success; the path runs on only for the lookahead).
+    assert inside_walls(path[:at_goal + 1])
+
+
+def test_parking_expert_parks_test_episodes(make_env, run_expert):
+    env = make_env("gea/Highway-parking-v0")
+    for seed in (0, 1):
+        result = run_expert(env, seed=seed)
+        assert result["success"], seed
+        assert all(a.shape == (2,) and a in env.action_space for a in result["actions"])
+        # highway-env ends a parking episode on success: well before its 500-step limit.
+        assert len(result["actions"]) < 150
+
+
+def test_parking_expert_replans_after_the_car_is_moved(make_env):
+    env = make_env("gea/Highway-parking-v0")
+    expert = gea_envs.make_expert(env)
+    obs, _ = env.reset(seed=3)
+    for _ in range(5):
+        obs, *_ = env.step(expert.act(obs))
+    car = env.unwrapped.sim.vehicle
+    car.position = car.position + np.array([0.0, 6.0])  # off the planned path by more than 3 m
+    action = expert.act(obs)
+    np.testing.assert_array_equal(expert.path[0], car.position)  # the new plan starts where the car is
+    obs, _, terminated, truncated, info = env.step(action)
+    while not (terminated or truncated):
+        obs, _, terminated, truncated, info = env.step(expert.act(obs))
+    assert info["success"]
+
+
+def test_gea_collect_records_parking_with_its_expert(tmp_path):
+    from gea_agent.data import load_episodes
+    from gea_agent.data.collect import main as collect
+
+    out = tmp_path / "parking"
+    assert collect(["--benchmark", "highway", "--tasks", "parking", "--episodes", "1", "--render-size", "32",
+                    "--out", str(out), "--quiet"]) == 0
+    (episode,) = load_episodes(out)
+    assert episode.success and episode.task == "parking" and not episode.is_text
+    assert episode.actions.shape == (episode.length, 2)
 
 
 def test_expert_before_reset_is_a_clear_error():

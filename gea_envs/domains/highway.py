@@ -14,7 +14,8 @@ The image is the simulator's own top-down rendering, drawn at ``render_size`` wi
 (``ZOOM``, pixels per metre at 128 px). Splits are disjoint seed ranges of the scene generator
 (traffic, goal spot). Success per task is in ``TASKS`` / ``docs/domains.md``. Expert: a rule-based
 autopilot for the meta-action tasks (IDM + MOBIL decisions, filtered by a short collision
-prediction) and a lane-following steering controller for racetrack; parking has none.
+prediction), a lane-following steering controller for racetrack, and for parking a Dubins path
+into the goal spot tracked by pure pursuit (``highway_parking.ParkingExpert``).
 """
 
 from __future__ import annotations
@@ -30,7 +31,6 @@ import numpy as np
 from gea_envs._deps import require
 from gea_envs.core import (
     EmbodimentSpec,
-    ExpertUnavailableError,
     GEAEnv,
     InvalidActionMode,
     SimStep,
@@ -54,6 +54,8 @@ from highway_env.envs.parking_env import ParkingEnv  # noqa: E402
 from highway_env.envs.racetrack_env import ConnectedLaneRacetrackEnv  # noqa: E402
 from highway_env.envs.roundabout_env import ConnectedLaneRoundaboutEnv  # noqa: E402
 from highway_env.vehicle.behavior import IDMVehicle  # noqa: E402
+
+from gea_envs.domains.highway_parking import ParkingExpert  # noqa: E402
 
 # task -> (simulator class, instruction, success definition)
 TASKS: dict[str, tuple[type, str, str]] = {
@@ -255,16 +257,12 @@ class HighwayEnv(GEAEnv):
     def _render_sim(self) -> np.ndarray:
         return resize_rgb(render_highway_sim(self.sim), self.render_size)
 
-    def make_expert(self) -> Any:
+    def make_expert(self) -> AutopilotExpert | LaneFollowingExpert | ParkingExpert:
         if self.embodiment.action_type == "text":
             return AutopilotExpert(self)
         if self.task == "racetrack":
             return LaneFollowingExpert(self)
-        raise ExpertUnavailableError(
-            "highway-env parking ships no scripted expert; the plan is an SB3 SAC + HER expert "
-            "trained on the KinematicsGoal state (highway-env's documented parking baseline), "
-            "registered with the leaderboard as an 'sb3:' agent."
-        )
+        return ParkingExpert(self)
 
     def close(self) -> None:
         self.sim.close()
