@@ -255,6 +255,26 @@ def test_two_update_babyai_run_logs_and_its_checkpoint_plays_a_leaderboard_episo
                         "--episodes", "1", "--workers", "1", "--out", str(tmp_path / "lb")]) == 0
     records = [json.loads(line) for line in (tmp_path / "lb" / "episodes.jsonl").read_text().splitlines()]
     assert len(records) == 1 and records[0]["status"] == "ok" and records[0]["length"] >= 1
+    training = json.loads((tmp_path / "lb" / "manifest.json").read_text())["training"]  # the Agents table's budget
+    assert training.startswith("RL (PPO) 32 env steps, 2 updates, ") and f"on BabyAI-{LEVEL} (train)" in training
+    assert training.endswith("from a checkpoint whose budget is not stated")  # the fixture is built, not gea-sft
+
+
+def test_describe_reports_rl_on_top_of_the_sft_budget(tmp_path):
+    from gea_agent.mllm.agent import describe
+
+    model = tmp_path / "rl" / "model"
+    model.mkdir(parents=True)
+    record = {"format": "gea-rl/1", "init": "x", "init_training": "SFT 3 updates x 4 spans, test backbone, on babyai "
+              "expert data", "env_ids": ["gea/LangR-train-v0", "gea/HomePick-red-ball-v0"], "split": "train",
+              "envs_per_task": 2, "updates": 120, "env_steps": 61_440, "wall_s": 4_000.0, "sft_data": ["d"],
+              "sft_coef": 0.1, "lora_r": 4}
+    (model / "rl_run.json").write_text(json.dumps(record))
+    assert describe(str(model)) == ("RL (PPO + 0.1 SFT) 61,440 env steps, 120 updates, 67 min, on LangR-train, "
+                                    "HomePick-red-ball (train); from SFT 3 updates x 4 spans, test backbone, on "
+                                    "babyai expert data")
+    (model / "rl_run.json").write_text(json.dumps(dict(record, wall_s=42.0, sft_coef=0.0, init_training=None)))
+    assert describe(str(model)).startswith("RL (PPO) 61,440 env steps, 120 updates, 42 s, on")
 
 
 def test_an_interrupted_run_resumes_to_bit_identical_weights(checkpoint, tmp_path):
@@ -313,3 +333,56 @@ def test_env_pool_restores_an_episode_by_replay_and_refuses_one_it_cannot_reprod
         EnvPool(ids, render_size=32).restore(records, wrong)
     with pytest.raises(ValueError, match="2 env records"):
         EnvPool(ids[:1], render_size=32).restore(records, saved)
+
+
+# -- the joint SFT term ---------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def sft_data(tmp_path_factory) -> Path:
+    from gea_agent.data.collect import main as collect
+
+    data = tmp_path_factory.mktemp("rl-sft") / "babyai"
+    assert collect(["--benchmark", "babyai", "--tasks", LEVEL, "--split", "train", "--episodes", "3",
+                    "--render-size", "32", "--out", str(data), "--quiet"]) == 0
+    return data
+
+
+@pytest.fixture(scope="module")
+def sft_runs(checkpoint, sft_data, tmp_path_factory) -> dict[str, Path]:
+    """The same PPO run three ways: without SFT data, with it at weight 0 (logged only), at weight 1."""
+    root = tmp_path_factory.mktemp("rl-joint")
+    settings = dict(lr=1e-2, sft_batch_size=4)
+    return {"plain": train(rl_config(checkpoint, root / "plain", **settings), log=lambda *a: None),
+            "weight0": train(rl_config(checkpoint, root / "weight0", sft_data=[str(sft_data)], sft_coef=0.0,
+                                       **settings), log=lambda *a: None),
+            "joint": train(rl_config(checkpoint, root / "joint", sft_data=[str(sft_data)], sft_coef=1.0, **settings),
+                           log=lambda *a: None)}
+
+
+def sft_loss_of(model_dir: Path, data: Path, spans: int = 16) -> float:
+    """Mean action-token loss of the first ``spans`` SFT spans of ``data`` (the trainer's sampler), eval mode."""
+    from gea_agent.data.sampler import SpanSampler
+    from gea_agent.mllm.sft import make_batch, open_sources
+
+    model = GEAModel.load(model_dir).eval()
+    sampler = SpanSampler(open_sources([str(data)]), context=model.config.context, seed=0, mode="every_target")
+    with torch.no_grad():
+        return float(model(make_batch(model, [sampler.sample(i) for i in range(spans)])[0]))
+
+
+def test_joint_sft_at_weight_zero_is_plain_ppo(sft_runs):
+    plain, weight0 = (GEAModel.load(sft_runs[k]).backbone.state_dict() for k in ("plain", "weight0"))
+    assert all(torch.equal(plain[k], weight0[k]) for k in plain)  # its own dropout stream: PPO's draws unchanged
+    logs = {k: list(csv.DictReader((sft_runs[k].parent / "log.csv").open())) for k in ("plain", "weight0")}
+    timing = {"steps_per_s", "rollout_steps_per_s", "sft_loss"}
+    assert [{k: v for k, v in r.items() if k not in timing} for r in logs["plain"]] == \
+           [{k: v for k, v in r.items() if k not in timing} for r in logs["weight0"]]
+    assert logs["plain"][-1]["sft_loss"] == "nan" and math.isfinite(float(logs["weight0"][-1]["sft_loss"]))
+
+
+def test_joint_sft_lowers_the_sft_loss_on_its_data_against_ppo_alone(sft_runs, sft_data, checkpoint):
+    start, ppo, joint = (sft_loss_of(path, sft_data) for path in (checkpoint, sft_runs["weight0"], sft_runs["joint"]))
+    assert joint < ppo and joint < start, (start, ppo, joint)
+    joint_log = list(csv.DictReader((sft_runs["joint"].parent / "log.csv").open()))
+    assert float(joint_log[-1]["sft_loss"]) < float(joint_log[0]["sft_loss"])  # it also falls as it trains
+    record = json.loads((sft_runs["joint"] / "rl_run.json").read_text())
+    assert record["sft_coef"] == 1.0 and record["sft_data"] == [str(sft_data)]

@@ -33,11 +33,24 @@ def parse_agent_arg(arg: str) -> tuple[str, dict[str, float]]:
 
 
 def describe(arg: str) -> str:
-    """A checkpoint's SFT budget in words, for the leaderboard's tables (from gea-sft's run.json)."""
+    """A checkpoint's training budget in words, for the leaderboard's tables.
+
+    A ``gea-rl`` output (``OUT/model``) has ``rl_run.json``: its env steps, PPO updates, wall
+    time and tasks, then the budget of the checkpoint it started from (recorded at training
+    time). Otherwise gea-sft's ``run.json``: SFT updates x spans, backbone, data, wall time.
+    """
     import json
     from pathlib import Path
 
     root = Path(parse_agent_arg(arg)[0])
+    if (root / "rl_run.json").is_file():
+        rl = json.loads((root / "rl_run.json").read_text())
+        wall = float(rl["wall_s"])
+        duration = f"{wall:.0f} s" if wall < 60 else f"{wall / 60:.0f} min" if wall < 5400 else f"{wall / 3600:.1f} h"
+        tasks = ", ".join(env_id.removeprefix("gea/").removesuffix("-v0") for env_id in rl["env_ids"])
+        loss = f"PPO + {rl['sft_coef']:g} SFT" if rl.get("sft_coef") else "PPO"
+        return (f"RL ({loss}) {rl['env_steps']:,} env steps, {rl['updates']:,} updates, {duration}, on {tasks} "
+                f"({rl['split']}); from {rl.get('init_training') or 'a checkpoint whose budget is not stated'}")
     run = json.loads((root / "run.json").read_text())["config"]
     trained_on = json.loads((root / "gea.json").read_text()).get("info", {}).get("trained_on", [])
     log = (root / "train_log.jsonl").read_text().splitlines() if (root / "train_log.jsonl").exists() else []
