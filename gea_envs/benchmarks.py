@@ -3,6 +3,12 @@
 The file maps onto the dataclasses below and is validated on load; every error names the key
 path of the bad value (``benchmarks.babyai.splits.test: ...``). Tools take another file with
 ``--benchmarks-file``; :func:`gea_envs.register_benchmarks` makes it the active one.
+
+Other installed packages add benchmarks through the ``gea_suite.benchmarks`` entry-point group:
+``NAME = "package:path/in/package.yaml"`` names a YAML fragment shipped in ``package`` (the same
+schema as this file; its blocks' ``entry_point`` names the package's domain module). Every
+fragment is loaded beside the main file, whichever that is; a benchmark key, benchmark name or
+suite name that is defined twice is an error naming both sources.
 """
 
 from __future__ import annotations
@@ -10,7 +16,10 @@ from __future__ import annotations
 import difflib
 import functools
 import hashlib
+import importlib.resources
+import sys
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +31,7 @@ from gea_envs.core import SeedRange
 DEFAULT_PATH = Path(__file__).resolve().parent / "benchmarks.yaml"
 SCORE_KINDS = ("success", "normalized")
 NORMALIZER_KINDS = ("minmax", "abs_human")
+BENCHMARKS_GROUP = "gea_suite.benchmarks"  # entry points of YAML fragments in other packages
 
 
 class BenchmarksConfigError(ValueError):
@@ -103,6 +113,10 @@ class BenchmarksFile:
     sha256: str
     benchmarks: dict[str, BenchmarkConfig]
     suites: dict[str, SuiteConfig] = field(default_factory=dict)
+    # Benchmark key / suite name -> where it is defined: the main file, or a plugin's fragment
+    # ("plugin 'NAME' (distribution): PATH"). Empty for a file parsed alone.
+    sources: dict[str, str] = field(default_factory=dict)
+    plugins: tuple[str, ...] = ()  # the gea_suite.benchmarks entry points merged in
 
     def benchmark(self, key: str) -> BenchmarkConfig:
         if key not in self.benchmarks:
@@ -302,8 +316,9 @@ def _parse_suite(name: str, node: _Node, benchmarks: dict[str, BenchmarkConfig])
     )
 
 
-def parse_benchmarks(text: str, path: Path) -> BenchmarksFile:
-    """Parse and validate the text of a benchmarks file; errors name ``path`` and the key path."""
+def parse_benchmarks(text: str, path: Path, known: dict[str, BenchmarkConfig] | None = None) -> BenchmarksFile:
+    """Parse and validate the text of a benchmarks file; errors name ``path`` and the key path.
+    Its suites may also name the benchmarks in ``known`` (those of the main file, for a fragment)."""
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as err:
@@ -321,7 +336,7 @@ def parse_benchmarks(text: str, path: Path) -> BenchmarksFile:
             )
         seen[bench.name] = key
     suites = {
-        name: _parse_suite(name, node, benchmarks)
+        name: _parse_suite(name, node, {**(known or {}), **benchmarks})
         for name, node in root.child("suites", False, {}).items()
     } if root.child("suites", False).value else {}
     return BenchmarksFile(
@@ -329,13 +344,87 @@ def parse_benchmarks(text: str, path: Path) -> BenchmarksFile:
     )
 
 
-def load_benchmarks(path: str | Path | None = None) -> BenchmarksFile:
-    """Load and validate a benchmarks file (``path``, else the packaged ``gea_envs/benchmarks.yaml``)."""
-    return _load_cached(Path(path).resolve() if path is not None else DEFAULT_PATH)
+def load_benchmarks(path: str | Path | None = None, plugins: bool = True) -> BenchmarksFile:
+    """Load and validate a benchmarks file (``path``, else the packaged ``gea_envs/benchmarks.yaml``)
+    with the fragments of every installed ``gea_suite.benchmarks`` plugin (unless ``plugins=False``)."""
+    fragments = _plugin_fragments(tuple(sys.path)) if plugins else ()
+    return _load_cached(Path(path).resolve() if path is not None else DEFAULT_PATH, fragments)
+
+
+@dataclass(frozen=True)
+class Fragment:
+    """A plugin's YAML fragment: its entry point's name and distribution, its file and text."""
+
+    name: str
+    distribution: str
+    path: Path
+    text: str
+
+    @property
+    def source(self) -> str:
+        return f"plugin {self.name!r} ({self.distribution}): {self.path}"
 
 
 @functools.lru_cache(maxsize=8)
-def _load_cached(path: Path) -> BenchmarksFile:
+def _plugin_fragments(search_path: tuple[str, ...]) -> tuple[Fragment, ...]:
+    """The fragments of the ``gea_suite.benchmarks`` entry points on ``search_path`` (a cache key:
+    a process that extends sys.path sees the plugins there), in name order."""
+    found: dict[str, tuple[str, metadata.EntryPoint]] = {}
+    for dist in metadata.distributions(path=list(search_path)):
+        for ep in dist.entry_points:
+            if ep.group == BENCHMARKS_GROUP:
+                found.setdefault(ep.name, (dist.metadata["Name"] or "?", ep))  # first on sys.path wins
+    return tuple(_read_fragment(name, dist, ep.value) for name, (dist, ep) in sorted(found.items()))
+
+
+def _read_fragment(name: str, distribution: str, value: str) -> Fragment:
+    package, sep, resource = (part.strip() for part in value.partition(":"))
+    where = f"entry point {name} = {value!r} of {distribution} (group {BENCHMARKS_GROUP})"
+    if not sep or not package or not resource:
+        raise BenchmarksConfigError(f"{where}: expected 'package:path/to/fragment.yaml'")
+    try:
+        file = importlib.resources.files(package).joinpath(resource)
+        text = file.read_text()
+    except ModuleNotFoundError as err:
+        raise BenchmarksConfigError(f"{where}: package {package!r} cannot be imported ({err})") from err
+    except OSError as err:
+        raise BenchmarksConfigError(f"{where}: {resource!r} is not in package {package!r} ({err})") from err
+    return Fragment(name, distribution, Path(str(file)), text)
+
+
+@functools.lru_cache(maxsize=8)
+def _load_cached(path: Path, fragments: tuple[Fragment, ...] = ()) -> BenchmarksFile:
     if not path.is_file():
         raise BenchmarksConfigError(f"{path}: benchmarks file not found (give an existing file to --benchmarks-file)")
-    return parse_benchmarks(path.read_text(), path)
+    main = parse_benchmarks(path.read_text(), path)
+    if not fragments:
+        return main
+    return merge_fragments(main, fragments)
+
+
+def merge_fragments(main: BenchmarksFile, fragments: tuple[Fragment, ...]) -> BenchmarksFile:
+    """``main`` with every fragment's benchmarks and suites; a key, name or suite defined twice is
+    a :class:`BenchmarksConfigError` naming both places. The sha256 covers every text merged (a
+    run's resume identity changes with a plugin's fragment)."""
+    benchmarks, suites = dict(main.benchmarks), dict(main.suites)
+    sources = {key: str(main.path) for key in [*benchmarks, *(f"suite {s}" for s in suites)]}
+    digest = hashlib.sha256(main.sha256.encode())
+    for fragment in fragments:
+        part = parse_benchmarks(fragment.text, fragment.path, known=benchmarks)
+        names = {b.name: key for key, b in benchmarks.items()}
+        for key, bench in part.benchmarks.items():
+            if key in benchmarks:
+                raise BenchmarksConfigError(f"{fragment.source}: benchmark {key!r} is already defined by "
+                                            f"{sources[key]}; rename it in one of them")
+            if bench.name in names:
+                raise BenchmarksConfigError(f"{fragment.source}: benchmark {key!r} has the name {bench.name!r} of "
+                                            f"{names[bench.name]!r} ({sources[names[bench.name]]}): ids would clash")
+            benchmarks[key], sources[key] = bench, fragment.source
+        for name, suite in part.suites.items():
+            if name in suites:
+                raise BenchmarksConfigError(f"{fragment.source}: suite {name!r} is already defined by "
+                                            f"{sources[f'suite {name}']}")
+            suites[name], sources[f"suite {name}"] = suite, fragment.source
+        digest.update(f"\0{fragment.name}\0{part.sha256}".encode())
+    return BenchmarksFile(path=main.path, sha256=digest.hexdigest(), benchmarks=benchmarks, suites=suites,
+                          sources=sources, plugins=tuple(f.name for f in fragments))

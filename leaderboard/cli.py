@@ -42,6 +42,10 @@ class _DefaultsFormatter(argparse.HelpFormatter):
         return text
 
 
+AGENT_ARGS_HELP = ("the agent's options, key=value separated by commas (e.g. --agent sb3 --agent-args "
+                   "path=babyai-GoToRedBallNoDists-ppo,sample=true); an unknown key lists the valid ones")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gea-leaderboard", description=__doc__.split("\n")[0],
                                      formatter_class=_DefaultsFormatter)
@@ -49,7 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True)
 
     run = commands.add_parser("run", help="run an agent on benchmark episodes (resumes an existing --out)")
-    run.add_argument("--agent", required=True, help="expert | random | module.path:Factory | sb3:PATH | gea:PATH")
+    run.add_argument("--agent", required=True, help="expert | random | sb3 | gea | bc | module.path:Factory "
+                     "(the old spellings sb3:PATH,sample and gea:PATH keep working)")
+    run.add_argument("--agent-args", help=AGENT_ARGS_HELP)
     run.add_argument("--suite", help="a suite of benchmarks.yaml (e.g. smoke, paper)")
     run.add_argument("--benchmarks", help="comma-separated benchmark keys (e.g. babyai,metaworld)")
     run.add_argument("--tasks", help="comma-separated task names (within the chosen benchmarks)")
@@ -87,6 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     steps = commands.add_parser("step-accuracy", help="offline per-step accuracy against recorded UI trajectories "
                                 "(the paper's AndroidControl metric)")
     steps.add_argument("--agent", required=True, help="expert | random | module.path:Factory | ...")
+    steps.add_argument("--agent-args", help=AGENT_ARGS_HELP)
     steps.add_argument("--dataset", required=True, type=Path, help="gea-collect directory or AndroidControl export")
     steps.add_argument("--layout", choices=("auto", "gea", "androidcontrol"), default="auto",
                        help="dataset layout (auto: detected)")

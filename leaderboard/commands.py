@@ -11,13 +11,13 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from gea_api.agents import UnknownAgentError, describe_agent, make_agent
+from gea_api.agents import UnknownAgentError, describe_agent, is_privileged, resolve_agent
 from gea_envs._deps import MissingDependencyError, missing_extra
 from gea_envs.benchmarks import BenchmarksConfigError, BenchmarksFile, load_benchmarks
 from gea_envs.registry import active_benchmarks, register_benchmarks
 from leaderboard.metrics import benchmark_scores
 from leaderboard.progress import progress
-from leaderboard.report import RunScores, write_report
+from leaderboard.report import RunScores, preload_in_background, write_report
 from leaderboard.results import (
     RESULTS_FILE,
     EpisodeKey,
@@ -75,7 +75,8 @@ def select_tasks(
 def command_run(args: argparse.Namespace) -> int:
     benchmarks = load_benchmarks(args.benchmarks_file)
     tasks, split, episodes = select_tasks(args, benchmarks)
-    make_agent(args.agent)  # fail before any worker starts
+    ref = resolve_agent(args.agent, args.agent_args)
+    privileged = is_privileged(ref.build())  # built once here: fail before any worker starts
     out: Path = args.out
     prepare_out_dir(out)
     manifest = RunManifest(
@@ -83,7 +84,8 @@ def command_run(args: argparse.Namespace) -> int:
         episodes={k: {t: episodes[k] for t in v} for k, v in tasks.items()},
         benchmarks_file=str(benchmarks.path), benchmarks_sha256=benchmarks.sha256,
         git_commit=git_commit(), packages=package_versions(), label=args.label, max_steps=args.max_steps,
-        training=describe_agent(args.agent), invalid_action=args.invalid_action,
+        training=describe_agent(ref), invalid_action=args.invalid_action,
+        agent_name=ref.name, agent_args=ref.args, privileged=privileged,
     )
     if (out / "manifest.json").exists():
         previous = RunManifest.load(out)
@@ -103,7 +105,7 @@ def command_run(args: argparse.Namespace) -> int:
             kept = f" ({writer.errors} recorded as errors, kept: --retry-errors re-runs them)" if writer.errors else ""
             print(f"resuming {out}: {skipped} of {len(items)} episodes already done{kept}", file=sys.stderr)
         config = RunConfig(
-            agent=args.agent, benchmarks_file=str(benchmarks.path), max_steps=args.max_steps,
+            agent=ref.spec, benchmarks_file=str(benchmarks.path), max_steps=args.max_steps,
             video_dir=str(out) if args.video_episodes else None, video_episodes=args.video_episodes,
             invalid_action=args.invalid_action,
         )
@@ -125,6 +127,7 @@ def command_run(args: argparse.Namespace) -> int:
                 bar.set_description_str(f"{name}: {line}", refresh=False)
                 bar.update(1)
             if todo:
+                preload_in_background()  # the report's imports, while this process waits on workers
                 execute(todo, config, executor, args.batch_size, on_record)
     files = build_report(out)
     print(f"results: {out / RESULTS_FILE}\nreport:  {files['html']}\n")
@@ -145,12 +148,13 @@ def load_run(run_dir: Path, benchmarks: BenchmarksFile | None = None) -> tuple[R
         if record.video:  # relative to run_dir
             videos[(record.benchmark, record.task)].append(record.video)
     scores = benchmark_scores(records, benchmarks)
-    return manifest, RunScores(manifest.label or manifest.agent, scores, dict(videos), run_dir, manifest.training)
+    return manifest, RunScores(manifest.display_label(), scores, dict(videos), run_dir, manifest.training)
 
 
 def _meta(manifest: RunManifest) -> str:
     commit = (manifest.git_commit or "unknown")[:10]
-    return (f"agent {manifest.agent}, split {manifest.split}, seed {manifest.seed}, "
+    privileged = " (privileged: reads the simulator)" if manifest.privileged else ""
+    return (f"agent {manifest.agent_ref().spec}{privileged}, split {manifest.split}, seed {manifest.seed}, "
             f"invalid-action mode {manifest.invalid_action}, commit {commit}, "
             f"benchmarks.yaml {manifest.benchmarks_sha256[:10]}; command: {' '.join(manifest.command)}")
 
@@ -216,14 +220,18 @@ def command_validate(args: argparse.Namespace) -> int:
     n_tasks = sum(len(b.tasks) for b in benchmarks.benchmarks.values())
     print(f"{benchmarks.path}: ok ({len(benchmarks.benchmarks)} benchmarks, {n_tasks} tasks, "
           f"{len(benchmarks.suites)} suites; sha256 {benchmarks.sha256[:12]})")
+    for key, source in benchmarks.sources.items():
+        if source != str(benchmarks.path):
+            print(f"  {key}: from {source}")
     return 0
 
 
 def command_step_accuracy(args: argparse.Namespace) -> int:
     from leaderboard.step_accuracy import evaluate
 
-    make_agent(args.agent)  # fail before any data is read
-    report = evaluate(args.agent, args.dataset, tolerance=args.tolerance, live=args.live,
+    ref = resolve_agent(args.agent, args.agent_args)
+    ref.build()  # fail before any data is read
+    report = evaluate(ref, args.dataset, tolerance=args.tolerance, live=args.live,
                       max_episodes=args.episodes, layout=args.layout)
     if args.out:
         paths = report.write(args.out)

@@ -18,6 +18,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from gea_api.agent_args import format_args
+from gea_api.agents import AgentRef, UnknownAgentError, resolve_agent
 from gea_envs.core import InvalidActionMode
 
 RESULTS_FILE = "episodes.jsonl"
@@ -171,16 +173,40 @@ class RunManifest:
     training: str | None = None  # the agent's training budget in words (agents.describe_agent)
     # --invalid-action. A manifest written before the option existed has none: those runs raised.
     invalid_action: InvalidActionMode = "raise"
+    # The agent resolved (gea_api.agents.resolve_agent): its name and its options (--agent-args and
+    # the old spelling's, typed, defaults left out). None in manifests written before they existed.
+    agent_name: str | None = None
+    agent_args: dict[str, Any] | None = None
+    privileged: bool | None = None  # the agent declares that it reads the live simulator
+
+    def agent_ref(self) -> AgentRef:
+        """The agent as resolved; an older manifest's agent spec is resolved now (as typed, if it
+        names an agent that no longer resolves)."""
+        if self.agent_name is not None:
+            return AgentRef(self.agent_name, dict(self.agent_args or {}))
+        try:
+            return resolve_agent(self.agent)
+        except UnknownAgentError:
+            return AgentRef(self.agent)
+
+    def display_label(self) -> str:
+        """The run's name in tables: its --label, else its agent spec (with the --agent-args it got),
+        marked "(privileged)" where the agent reads the simulator."""
+        label = self.label
+        if not label:
+            ref = self.agent_ref()
+            label = f"{self.agent} ({format_args(ref.args)})" if self.agent == ref.name and ref.args else self.agent
+        return f"{label} (privileged)" if self.privileged else label
 
     def identity(self) -> dict[str, Any]:
         """What must match for a resumed run to be the same run: everything that changes which
         episodes run or how they score. The agent spec, the run seed (episode seeds derive from
-        it), the split, the time limit, the benchmarks file's sha256 (seed ranges, tasks,
+        it) with its options, the split, the time limit, the benchmarks file's sha256 (seed ranges, tasks,
         time limits and normaliser constants live there) and the invalid-action mode (under
         "raise" an invalid action makes an error record, under "noop" a scored step). Workers,
         batch size, executor and videos do not change episodes (tested); more tasks or episodes
         extend a run."""
-        return {"agent": self.agent, "seed": self.seed, "split": self.split, "max_steps": self.max_steps,
+        return {"agent": self.agent_ref().spec, "seed": self.seed, "split": self.split, "max_steps": self.max_steps,
                 "benchmarks_sha256": self.benchmarks_sha256, "invalid_action": self.invalid_action}
 
     def check_resumes(self, previous: RunManifest, out_dir: Path) -> None:

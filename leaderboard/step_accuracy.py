@@ -30,6 +30,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gea_api.agents import AgentRef, make_agent
 from gea_envs.core import EmbodimentSpec, InvalidActionError
 from gea_envs.domains.miniwob import UIAction, UIActionGrammar, grammar_from_spec
 
@@ -212,15 +213,14 @@ def open_dataset(path: str | Path, layout: str = "auto") -> Any:
     return open_source(path, layout="gea" if layout == "auto" else layout)
 
 
-def evaluate(agent_spec: str, dataset: str | Path, *, tolerance: int = DEFAULT_TOLERANCE, live: bool = False,
+def evaluate(agent_spec: str | AgentRef, dataset: str | Path, *, tolerance: int = DEFAULT_TOLERANCE, live: bool = False,
              max_episodes: int | None = None, layout: str = "auto",
              on_episode: Callable[[EpisodeResult], None] | None = None) -> StepAccuracyReport:
-    """Step accuracy of the agent named ``agent_spec`` (``gea_api.agents``) on ``dataset``;
-    ``max_episodes`` caps the episodes per task (first ones in dataset order)."""
-    from gea_api.agents import make_agent
-
+    """Step accuracy of the agent named ``agent_spec`` (``gea_api.agents``, or resolved with its
+    options) on ``dataset``; ``max_episodes`` caps the episodes per task (first ones in dataset order)."""
     source = open_dataset(dataset, layout)
-    agent = make_agent(agent_spec)
+    agent = agent_spec.build() if isinstance(agent_spec, AgentRef) else make_agent(agent_spec)
+    agent_spec = agent_spec.spec if isinstance(agent_spec, AgentRef) else agent_spec
     split = getattr(source, "manifest", {}).get("split", "test")
     envs: dict[str, Any] = {}
     grammars: dict[str, UIActionGrammar] = {}

@@ -24,3 +24,19 @@ class EveryOtherInvalid:
             self.steps[slot] += 1
             actions.append(INVALID if self.steps[slot] % 2 == 1 else obs["instruction"].split()[-1])
         return actions
+
+
+class Sided:
+    """For the fixture domain: always the same side, chosen by an option (``--agent-args side=right``);
+    ``patience`` and ``loud`` exist to test typed options (they change nothing)."""
+
+    def __init__(self, side: str = "left", patience: int = 1, loud: bool = False) -> None:
+        if side not in ("left", "right"):
+            raise ValueError(f"side must be left or right, got {side!r}")
+        self.side, self.patience, self.loud = side, patience, loud
+
+    def reset(self, slot: int, spec: Any, env: Any, seed: int) -> None:
+        pass
+
+    def act(self, observations: list[dict[str, Any]], slots: list[int]) -> list[str]:
+        return [self.side for _ in slots]

@@ -45,6 +45,8 @@ class SB3Agent:
             raise ValueError(f"{root} is not an SB3 training directory (needs {CONFIG_FILE} and {MODEL_FILE})")
         self.config = TrainConfig(**json.loads(config_path.read_text()))
         self.observation = ObservationConfig(**self.config.observation)
+        # A state policy reads the simulator through the env handle: declared (gea_api.agents.is_privileged).
+        self.privileged = self.observation.source == "state"
         self.model = algo_class(self.config.algo).load(model_path, device="cpu")
         self.size = (self.config.render_size, self.config.render_size)
         if self.sample and (self.config.action_type != "text" or self.config.algo != "ppo"):
