@@ -386,3 +386,38 @@ def test_joint_sft_lowers_the_sft_loss_on_its_data_against_ppo_alone(sft_runs, s
     assert float(joint_log[-1]["sft_loss"]) < float(joint_log[0]["sft_loss"])  # it also falls as it trains
     record = json.loads((sft_runs["joint"] / "rl_run.json").read_text())
     assert record["sft_coef"] == 1.0 and record["sft_data"] == [str(sft_data)]
+
+
+@pytest.mark.slow
+def test_envs_in_worker_processes_give_the_in_process_run_and_resume_across_modes(checkpoint, tmp_path):
+    ids = [f"gea/BabyAI-{LEVEL}-v0", "gea/BabyAI-GoToLocalS8N7-v0"]  # two tasks: slots spread over the workers
+    local = train(rl_config(checkpoint, tmp_path / "local", env_ids=ids, updates=2), log=lambda *a: None)
+    workers = train(rl_config(checkpoint, tmp_path / "workers", env_ids=ids, updates=2, env_workers=3),
+                    log=lambda *a: None)
+    a = torch.load(tmp_path / "local" / "train_state" / "state.pt", weights_only=False)
+    b = torch.load(tmp_path / "workers" / "train_state" / "state.pt", weights_only=False)
+    assert all(torch.equal(a["actor"][k], b["actor"][k]) for k in a["actor"]) and a["envs"] == b["envs"]
+    for x, y in zip(GEAModel.load(local).backbone.state_dict().values(),
+                    GEAModel.load(workers).backbone.state_dict().values(), strict=True):
+        assert torch.equal(x, y)
+    # The worker count is bookkeeping, not identity: a run checkpointed in process resumes in workers.
+    train(rl_config(checkpoint, tmp_path / "local", env_ids=ids, updates=3, env_workers=2), log=lambda *a: None)
+    train(rl_config(checkpoint, tmp_path / "workers", env_ids=ids, updates=3), log=lambda *a: None)
+    a = torch.load(tmp_path / "local" / "train_state" / "state.pt", weights_only=False)["actor"]
+    b = torch.load(tmp_path / "workers" / "train_state" / "state.pt", weights_only=False)["actor"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.slow  # a spawned worker imports gymnasium and minigrid: seconds on a busy machine
+def test_env_worker_errors_come_back_with_the_workers_traceback():
+    from gea_agent.rl.envs import ProcessEnvPool
+
+    pool = ProcessEnvPool([f"gea/BabyAI-{LEVEL}-v0"], render_size=32, workers=1)
+    try:
+        pool.reset({0: 1})
+        with pytest.raises(RuntimeError, match=r"env worker 0 failed:(.|\n)*InvalidActionError"):
+            pool.step(["fly"])
+        assert len(pool.step(["turn left"])) == 1  # the worker survives an error
+    finally:
+        pool.close()
+    assert not any(p.is_alive() for p in pool.processes)
