@@ -1,18 +1,43 @@
-"""Tables (Markdown, CSV, LaTeX, HTML), the bar plot and the HTML page of one or more runs.
+"""Tables (Markdown, CSV, LaTeX), the bar plot and the HTML page of one or more runs.
 
 One table model serves a single run and ``compare``: a column per run, beside the paper's GEA
-number and prior work from benchmarks.yaml. Everything here reads scores, never episodes.
+number and prior work from benchmarks.yaml. The tables read scores, never episodes; the HTML page
+(:mod:`leaderboard.html_report`) also lists each run's episodes from its directory.
 """
 
 from __future__ import annotations
 
 import csv
-import html
+import importlib
 import io
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
+from leaderboard.html_report import html_page
 from leaderboard.metrics import BenchmarkScore
+
+# What building a report imports that nothing before it does: seconds on a busy 2-core machine
+# (rliable.library loads arch.univariate and scipy.stats), more than a short run's report itself.
+REPORT_MODULES = ("rliable.library", "matplotlib.pyplot")
+
+
+def preload_in_background() -> threading.Thread:
+    """Import the report's heavy modules on a daemon thread, so that ``run`` loads them while its
+    workers run episodes and its main process only waits on them; the report then finds them
+    loaded (an import under way in this thread is waited for, not repeated)."""
+
+    def load() -> None:
+        try:
+            importlib.import_module("matplotlib").use("Agg")  # as bar_plot does: headless
+            for name in REPORT_MODULES:
+                importlib.import_module(name)
+        except ImportError:  # the report names the missing extra itself
+            pass
+
+    thread = threading.Thread(target=load, name="preload-report-modules", daemon=True)
+    thread.start()
+    return thread
 
 
 @dataclass
@@ -171,12 +196,6 @@ def to_latex(table: Table) -> str:
     return "\n".join(lines) + "\n"
 
 
-def to_html_table(table: Table) -> str:
-    head = "".join(f"<th>{html.escape(h)}</th>" for h in table.headers)
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" for row in table.rows)
-    return f"<h3>{html.escape(table.title)}</h3>\n<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>\n"
-
-
 def bar_plot(runs: list[RunScores], path: Path) -> None:
     """Benchmark scores per run with 95% CIs, beside the paper's GEA numbers."""
     import matplotlib
@@ -215,30 +234,6 @@ def bar_plot(runs: list[RunScores], path: Path) -> None:
     plt.close(fig)
 
 
-_CSS = """body{font-family:sans-serif;margin:2em;max-width:1200px}table{border-collapse:collapse;margin:1em 0}
-td,th{border:1px solid #ccc;padding:4px 8px;text-align:left}th{background:#f3f3f3}video{margin:4px}"""
-
-
-def html_page(runs: list[RunScores], tables: list[Table], plot_file: str | None, title: str, meta: str) -> str:
-    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
-             f"<style>{_CSS}</style></head><body>", f"<h1>{html.escape(title)}</h1>",
-             f"<p class='meta'>{html.escape(meta)}</p>"]
-    parts += [to_html_table(t) for t in tables[:1]]
-    if plot_file:
-        parts.append(f"<img id='plot' src='{html.escape(plot_file)}' alt='scores with 95% CIs'>")
-    parts += [to_html_table(t) for t in tables[1:]]
-    for run in runs:
-        if not run.videos:
-            continue
-        parts.append(f"<h2>Videos: {html.escape(run.label)}</h2>")
-        for (bench, task), paths in sorted(run.videos.items()):
-            parts.append(f"<h4>{html.escape(bench)} / {html.escape(task)}</h4><p>")
-            parts += [f"<a class='video' href='{html.escape(p)}'>{html.escape(Path(p).name)}</a> " for p in paths]
-            parts.append("</p>")
-    parts.append("</body></html>")
-    return "\n".join(parts)
-
-
 def write_report(runs: list[RunScores], out_dir: Path, title: str, meta: str = "") -> dict[str, Path]:
     """Write tables (md, csv, tex), the plot (png) and ``index.html`` into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -260,5 +255,5 @@ def write_report(runs: list[RunScores], out_dir: Path, title: str, meta: str = "
     files["tasks_csv"].write_text(tasks_csv(runs))
     files["latex"].write_text("\n".join(f"% {t.title}\n" + to_latex(t) for t in tables))
     bar_plot(runs, files["plot"])
-    files["html"].write_text(html_page(runs, tables, files["plot"].name, title, meta))
+    files["html"].write_text(html_page(runs, tables, files["plot"].name, title, meta, keys))
     return files

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import sys
 import time
 import traceback
 from collections import deque
@@ -205,19 +206,25 @@ class ChunkRunner:
 
 
 def _limit_threads() -> None:
-    # On 2 cores, one torch thread per process is several times faster than two.
+    # On 2 cores, one torch thread per process is several times faster than two. The variable
+    # is read when torch starts, so an agent that imports torch later gets one thread too;
+    # importing torch here would cost every worker seconds of start-up for agents that never
+    # use it (random, expert: most of a short BabyAI run).
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    try:
-        import torch
+    _limit_torch_threads()
 
+
+def _limit_torch_threads() -> None:
+    """One torch thread, if torch is loaded (it ignores OMP_NUM_THREADS set after it started)."""
+    torch = sys.modules.get("torch")
+    if torch is not None:
         torch.set_num_threads(1)
-    except ImportError:
-        pass
 
 
 def _worker_main(conn: Connection, config: RunConfig) -> None:
     _limit_threads()
     runner = ChunkRunner(config)
+    _limit_torch_threads()  # the agent may have imported torch
     try:
         while True:
             chunk = conn.recv()
@@ -236,12 +243,20 @@ def _worker_main(conn: Connection, config: RunConfig) -> None:
 OnEvent = Callable[[Event], None]
 
 
+# Chunks sent to a worker ahead of the one it runs. With one, the worker starts its next episode
+# while the main process records (fsyncs) the last one and picks the next chunk; without, it
+# waited for that round trip after every episode (~5 ms an fsync: a tenth of a short episode).
+PIPELINE_DEPTH = 2
+
+
 @dataclass
 class _Worker:
     process: Any
     conn: Connection
-    chunk: list[EpisodeItem] | None = None
-    reported: set[int] = field(default_factory=set)
+    # Sent and not yet done, oldest first. The worker runs them in order, so only the oldest
+    # has started; the others are only in its pipe.
+    chunks: deque[list[EpisodeItem]] = field(default_factory=deque)
+    reported: set[int] = field(default_factory=set)  # episodes of the oldest chunk with an event
     last_env_id: str | None = None
 
 
@@ -272,26 +287,34 @@ class LocalExecutor:
         child.close()
         return _Worker(process, parent)
 
+    def _assign(self, pool: list[_Worker], queue: deque[list[EpisodeItem]], config: RunConfig) -> None:
+        """Give every idle worker a chunk, then each a chunk ahead while the queue still holds
+        one per worker (near the end a chunk waiting behind another would idle a worker)."""
+        for depth in range(1, PIPELINE_DEPTH + 1):
+            for index, worker in enumerate(pool):
+                if not queue or len(worker.chunks) >= depth or (depth > 1 and len(queue) < len(pool)):
+                    continue
+                if not worker.chunks and not worker.process.is_alive():
+                    worker = pool[index] = self._start(config)
+                running = {c[0].env_id for w in pool if w is not worker for c in w.chunks}
+                chunk = take_chunk(queue, worker.last_env_id, running)
+                worker.chunks.append(chunk)
+                worker.last_env_id = chunk[0].env_id
+                worker.conn.send(chunk)
+
     def run(self, queue: deque[list[EpisodeItem]], config: RunConfig, on_event: OnEvent) -> None:
         pool = [self._start(config) for _ in range(min(self.workers, len(queue)))]
         try:
-            while queue or any(w.chunk is not None for w in pool):
-                for index, worker in enumerate(pool):
-                    if worker.chunk is None and queue:
-                        if not worker.process.is_alive():
-                            worker = pool[index] = self._start(config)
-                        running = {w.chunk[0].env_id for w in pool if w.chunk is not None}
-                        worker.chunk, worker.reported = take_chunk(queue, worker.last_env_id, running), set()
-                        worker.last_env_id = worker.chunk[0].env_id
-                        worker.conn.send(worker.chunk)
-                busy = [w for w in pool if w.chunk is not None]
+            while queue or any(w.chunks for w in pool):
+                self._assign(pool, queue, config)
+                busy = [w for w in pool if w.chunks]
                 ready = wait([w.conn for w in busy] + [w.process.sentinel for w in busy])
                 for worker in busy:
                     if worker.conn in ready or worker.process.sentinel in ready:
                         self._drain(worker, on_event)
-                        if worker.chunk is not None and not worker.process.is_alive():
+                        if worker.chunks and not worker.process.is_alive():
                             self._drain(worker, on_event)  # events sent just before it died
-                            self._crashed(worker, on_event)
+                            self._crashed(worker, queue, on_event)
                             pool[pool.index(worker)] = self._start(config)
         finally:
             for worker in pool:
@@ -306,25 +329,30 @@ class LocalExecutor:
 
     @staticmethod
     def _drain(worker: _Worker, on_event: OnEvent) -> None:
-        while worker.chunk is not None and worker.conn.poll():
+        while worker.chunks and worker.conn.poll():
             try:
                 kind, payload = worker.conn.recv()
             except (EOFError, OSError):
                 return
             if kind == "chunk_done":
-                worker.chunk = None
+                worker.chunks.popleft()
+                worker.reported = set()
                 continue
             item_episode = payload["episode"] if kind == "record" else payload[0].episode
             worker.reported.add(item_episode)
             on_event((kind, payload))
 
     @staticmethod
-    def _crashed(worker: _Worker, on_event: OnEvent) -> None:
+    def _crashed(worker: _Worker, queue: deque[list[EpisodeItem]], on_event: OnEvent) -> None:
+        """The oldest chunk's episodes without an event failed; the chunks behind it never
+        started, so they go back to the queue's front as they were (no attempt spent)."""
         code = worker.process.exitcode
-        for item in worker.chunk or []:
+        running = worker.chunks.popleft()
+        queue.extendleft(reversed(worker.chunks))
+        worker.chunks.clear()
+        for item in running:
             if item.episode not in worker.reported:
                 on_event(("failed", (item, f"worker process died (exit code {code}) while running this episode")))
-        worker.chunk = None
 
 
 class RayExecutor:
@@ -381,6 +409,7 @@ class _RayChunkRunner:
     def __init__(self, config: RunConfig):
         _limit_threads()
         self.runner = ChunkRunner(config)
+        _limit_torch_threads()
 
     def run(self, chunk: list[EpisodeItem]) -> list[Event]:
         return list(self.runner.run(chunk))

@@ -119,7 +119,7 @@ def test_html_page_renders_in_headless_chromium(smoke_run, tmp_path):
     dom = subprocess.run([chromium, *flags, "--virtual-time-budget=5000", "--dump-dom", probe.resolve().as_uri()],
                          capture_output=True, text=True, timeout=120).stdout
     probe.unlink()
-    assert "<table>" in dom and "BabyAI" in dom and "MetaWorld" in dom
+    assert "<table" in dom and "BabyAI" in dom and "MetaWorld" in dom
     width, height = map(int, re.search(r"<title>plot:(\d+)x(\d+)</title>", dom).groups())
     assert width > 100 and height > 100, "the bar plot did not load"
     assert dom.count("class=\"video\"") >= 6, "videos of the first episode per task are linked"
@@ -133,13 +133,14 @@ def test_compare_puts_runs_side_by_side(smoke_run, tmp_path, capsys):
     capsys.readouterr()
     assert run("compare", str(smoke_run), str(random_run), "--out", str(tmp_path / "cmp")) == 0
     header = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| Category"))
-    assert "| expert | random |" in header
+    assert "| expert (privileged) | random |" in header  # the expert reads the simulator: marked
     assert (tmp_path / "cmp" / "index.html").is_file()
     # The agents table states each row's training budget (from the run manifests) beside mean and IQM.
     text = (tmp_path / "cmp" / "results.md").read_text()
     agents = text[text.index("### Agents"):].split("\n\n")[1].splitlines()
     assert agents[0].startswith("| Agent | Training budget | Benchmark | Tasks / episodes | Mean [95% CI] | IQM")
-    assert agents[2].startswith("| expert | none (scripted, privileged simulator state) | BabyAI | 4 / 8 | 100.0")
+    assert agents[2].startswith(
+        "| expert (privileged) | none (scripted, privileged simulator state) | BabyAI | 4 / 8 | 100.0")
     assert [row for row in agents if row.startswith("| random |")] == [
         next(row for row in agents if row.startswith("| random | none | BabyAI | 1 / 3 |"))]
 
@@ -241,6 +242,19 @@ def test_crashing_and_raising_envs_are_retried_then_recorded_as_errors(fixture_b
         assert records[("fine", episode)].status == "ok" and records[("fine", episode)].success
     table = (out / "results.md").read_text()
     assert "(4 err)" in table  # errors are shown, and scored as failures
+
+
+def test_a_chunk_queued_behind_a_crashed_episode_is_not_charged_an_attempt(fixture_benchmarks, tmp_path):
+    # One worker gets its next chunk while it runs one (leaderboard.runner.PIPELINE_DEPTH): here
+    # fine/0 waits in its pipe while crash/0 kills it. fine/0 never started, so it goes back to
+    # the queue as it was and runs once (charged, it would run as a retry: attempts 2).
+    out = tmp_path / "queued"
+    assert run("--benchmarks-file", str(fixture_benchmarks), "run", "--agent", "expert", "--benchmarks", "fixture",
+               "--tasks", "crash,fine", "--episodes", "1", "--workers", "1", "--out", str(out),
+               "--no-progress", "--video-episodes", "0") == 0
+    records = {r.task: r for r in read_records(out / "episodes.jsonl")}
+    assert (records["crash"].status, records["crash"].attempts) == ("error", 2)
+    assert (records["fine"].status, records["fine"].attempts) == ("ok", 1)
 
 
 # -- agents ------------------------------------------------------------------------------------
