@@ -54,7 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = commands.add_parser("run", help="run an agent on benchmark episodes (resumes an existing --out)")
     run.add_argument("--agent", required=True, help="expert | random | sb3 | gea | bc | module.path:Factory "
-                     "(the old spellings sb3:PATH,sample and gea:PATH keep working)")
+                     "(the old spellings keep working: sb3:PATH[,sample], gea:PATH[,temperature=T], "
+                     "bc:PATH[,sample] with the shipped bc:babyai, bc:metaworld)")
     run.add_argument("--agent-args", help=AGENT_ARGS_HELP)
     run.add_argument("--suite", help="a suite of benchmarks.yaml (e.g. smoke, paper)")
     run.add_argument("--benchmarks", help="comma-separated benchmark keys (e.g. babyai,metaworld)")

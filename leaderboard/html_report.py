@@ -132,7 +132,7 @@ def header_table(runs: list[RunScores], details: list[RunDetails]) -> str:
         if m is None:
             rows.append([run.label, "–", run.training or "not stated"] + ["–"] * 6)
             continue
-        rows.append([run.label, m.agent, m.training or "not stated", m.split, _episodes_text(m), str(m.seed),
+        rows.append([run.label, m.agent_ref().spec, m.training or "not stated", m.split, _episodes_text(m), str(m.seed),
                      m.invalid_action, (m.git_commit or "unknown")[:10], m.benchmarks_sha256[:10]])
         commands.append(f"{run.label}: {' '.join(m.command)}")
     head = "".join(f"<th>{_e(h)}</th>" for h in headers)
