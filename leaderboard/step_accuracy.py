@@ -32,7 +32,7 @@ from typing import Any
 
 from gea_api.agents import AgentRef, make_agent
 from gea_envs.core import EmbodimentSpec, InvalidActionError
-from gea_envs.domains.miniwob import UIAction, UIActionGrammar, grammar_from_spec
+from gea_envs.ui_actions import UIAction, UIActionGrammar, grammar_from_spec
 
 DEFAULT_TOLERANCE = 5  # patches, the paper's AndroidControl rule
 RESULT_FILE = "step_accuracy.json"

@@ -14,7 +14,7 @@ and a ``splits.json`` (``{"train": [...], "validation": [...], "test": [...]}`` 
 Records are read without TensorFlow (TFRecord framing and the ``Example`` protobuf are decoded
 here), and :func:`write_tfrecord` / :func:`encode_example` write the same layout (tests).
 
-Actions map onto the UI language of ``gea_envs.domains.miniwob`` on the paper's 50x50 grid:
+Actions map onto the UI language of ``gea_envs.ui_actions`` on the paper's 50x50 grid:
 ``click`` / ``long_press`` -> ``tap X Y`` (patch of the pixel), ``type`` / ``input_text`` ->
 ``type "TEXT"`` (the click that ``type`` includes is not scored), ``scroll`` -> ``scroll DIR``
 at the centre patch (no position recorded), ``navigate_back`` / ``navigate_home`` -> ``press
@@ -38,7 +38,7 @@ from gea_api.datasets.episode import Episode
 from gea_api.datasets.native import DatasetFormatError, decode_image
 from gea_api.datasets.sources import EpisodeRef, EpisodeSource, LRUCache, validate_span
 from gea_envs.core import EmbodimentSpec, resize_rgb
-from gea_envs.domains.miniwob import DEFAULT_GRID, UIActionGrammar, as_grid, quote_text
+from gea_envs.ui_actions import DEFAULT_GRID, UIActionGrammar, as_grid, quote_text
 
 DATASET = "androidcontrol"
 SPLITS_FILE = "splits.json"
