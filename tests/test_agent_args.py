@@ -147,6 +147,12 @@ def test_an_old_manifest_resumes_under_the_new_spelling(fixture_benchmarks, tmp_
     assert "2 of 3 episodes already done" in capsys.readouterr().err
 
 
+def test_step_accuracy_takes_the_same_options(tmp_path, capsys):
+    assert main(["step-accuracy", "--agent", "gea", "--agent-args", "path=tiny,temperature=warm",
+                 "--dataset", str(tmp_path / "no-such-data")]) == 2
+    assert "option 'temperature' expects a number, got 'warm'" in capsys.readouterr().err  # before any data
+
+
 def test_the_cli_rejects_a_bad_option_before_running(tmp_path, capsys):
     out = tmp_path / "x"
     assert main(["run", "--agent", "random", "--agent-args", "temperature=1", "--benchmarks", "babyai",

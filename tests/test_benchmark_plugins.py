@@ -119,7 +119,7 @@ def test_a_fragment_that_is_not_in_its_package_is_a_clear_error(tmp_path, monkey
         load_benchmarks()
 
 
-def test_a_plugins_fragment_merges_and_its_suites_may_name_the_main_files_benchmarks(tmp_path, monkeypatch):
+def test_a_plugins_fragment_merges_and_its_suites_may_name_the_main_files_benchmarks(tmp_path, monkeypatch, capsys):
     fragment = BLOCK.format(key="extra", name="Extra") + "suites:\n  mixed:\n    description: both\n" \
         "    benchmarks:\n      babyai: [GoToRedBall]\n      extra: all\n"
     _fake_plugin(tmp_path, "extra", fragment)
@@ -129,3 +129,7 @@ def test_a_plugins_fragment_merges_and_its_suites_may_name_the_main_files_benchm
     assert merged.suite("mixed").tasks == {"babyai": ("GoToRedBall",), "extra": ("a",)}
     assert "plugin 'extra' (extra-pkg)" in merged.sources["extra"]
     assert set(merged.benchmarks) - set(load_benchmarks(plugins=False).benchmarks) == {"extra"}
+    from leaderboard.cli import main
+
+    assert main(["validate"]) == 0
+    assert "  extra: from plugin 'extra' (extra-pkg): " in capsys.readouterr().out
