@@ -255,7 +255,7 @@ def test_lr_schedule_warms_up_then_decays():
 def sft_config(datasets: Path, out: Path, **changes) -> SFTConfig:
     base = dict(data=[str(datasets / "grid"), str(datasets / "arm")], val_data=[str(datasets / "grid")],
                 out=str(out), action_tokenizer=str(datasets / "tok"), backbone="test", steps=6, batch_size=4,
-                lr=3e-3, save_every=2, val_every=3, val_samples=8, log_every=1, text_vocab=400)
+                lr=3e-3, save_every=2, val_every=3, val_samples=8, log_every=1, text_vocab=400, calibration_spans=8)
     base.update(changes)
     return SFTConfig(**base)
 
@@ -300,7 +300,8 @@ def test_sft_checkpoint_runs_a_leaderboard_episode(tmp_path):
     assert collect(["--benchmark", "babyai", "--tasks", "GoToRedBallNoDists", "--episodes", "3", "--render-size",
                     "32", "--out", str(data), "--quiet"]) == 0
     out = train(SFTConfig(data=[str(data)], out=str(tmp_path / "gea"), backbone="test", steps=3, batch_size=4,
-                          save_every=3, log_every=3, val_every=100, text_vocab=400), log=lambda *a: None)
+                          save_every=3, log_every=3, val_every=100, text_vocab=400, calibration_spans=8),
+                log=lambda *a: None)
     assert leaderboard(["run", "--agent", f"gea:{out}", "--benchmark", "babyai", "--tasks", "GoToRedBallNoDists",
                         "--episodes", "1", "--workers", "1", "--out", str(tmp_path / "lb")]) == 0
     records = [json.loads(line) for line in (tmp_path / "lb" / "episodes.jsonl").read_text().splitlines()]

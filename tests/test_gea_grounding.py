@@ -13,6 +13,7 @@ import torch  # noqa: E402
 from gea_agent.mllm import GEAModel  # noqa: E402
 from gea_agent.mllm.diagnostics import (  # noqa: E402
     PROBE_SPEC,
+    heading_probe,
     last_hidden_state,
     linear_probe,
     synthetic_frame,
@@ -20,6 +21,7 @@ from gea_agent.mllm.diagnostics import (  # noqa: E402
     visual_token_stats,
     visual_tokens,
 )
+from gea_agent.mllm.model import TOKEN_NORM, recalibrate_visual_norm  # noqa: E402
 from gea_agent.mllm.prompt import prompt_text  # noqa: E402
 from gea_agent.mllm.text import train_bpe_tokenizer  # noqa: E402
 
@@ -41,6 +43,61 @@ def test_a_tiny_model_learns_the_left_right_probe() -> None:
     # Without the per-frame normalisation this stays at chance (0.47 measured with "none"): the
     # frame's shared background token swamps the square and the LM's RMSNorm cannot remove it.
     assert synthetic_probe("test", "standardize", updates=150, batch_size=8, lr=3e-3) >= 0.95
+
+
+def test_a_tiny_model_learns_the_left_right_probe_with_batch_normalised_tokens() -> None:
+    assert synthetic_probe("test", "batch", updates=300, batch_size=8, lr=1e-3) >= 0.95
+
+
+def test_batch_normalised_tokens_let_a_tiny_model_read_the_babyai_heading() -> None:
+    # Measured: "batch" 0.91, "standardize" 0.225 (chance 0.25) with these settings. Per-frame
+    # centring makes the mean of a frame's tokens zero, so the uniform attention of a fresh LM
+    # passes nothing from the frame; the heading is one small triangle, not a lone square.
+    assert heading_probe("test", "batch", updates=300, train_frames=1000) >= 0.8
+
+
+@pytest.mark.slow
+def test_per_frame_centring_cannot_read_the_babyai_heading() -> None:
+    assert heading_probe("test", "standardize", updates=300, train_frames=1000) <= 0.4
+
+
+def _token_norm(model: GEAModel):
+    return getattr(model.backbone.model.multi_modal_projector, TOKEN_NORM)
+
+
+def test_batch_norm_acts_the_same_whatever_else_is_in_the_batch(tmp_path) -> None:
+    model = probe_model("batch")
+    batch, _ = frames(8)
+    model.train()
+    with torch.enable_grad():  # training updates the running statistics
+        for k in range(4):
+            model.backbone.model.get_video_features(model.pixels(frames(8, seed=k)[0])[None, :, 0])
+    assert int(_token_norm(model).norm.num_batches_tracked) == 4
+    model.eval()
+    alone = visual_tokens(model, batch[:1])
+    together = model.backbone.model.get_video_features(model.pixels(batch)[None, :, 0]).pooler_output
+    assert torch.allclose(together[0, : alone.shape[1]], alone[0], atol=1e-5)  # frame 0 of an 8-frame video
+    loaded = GEAModel.load(model.save(tmp_path / "model"))
+    assert loaded.config.visual_tokens == "batch"
+    assert torch.equal(_token_norm(loaded).norm.running_mean, _token_norm(model).norm.running_mean)
+    assert torch.allclose(visual_tokens(loaded, batch), visual_tokens(model, batch), atol=1e-6)
+
+
+def test_recalibration_gives_the_exact_statistics_of_its_frames() -> None:
+    model = probe_model("batch")
+    norm = _token_norm(model)
+    seen = []
+    handle = norm.register_forward_pre_hook(lambda _m, args: seen.append(args[0].reshape(-1, args[0].shape[-1])))
+    batches = [model.pixels(frames(6, seed=k)[0])[:, 0] for k in range(3)]
+    assert recalibrate_visual_norm(model, batches)
+    handle.remove()
+    rows = torch.cat(seen)
+    assert torch.allclose(norm.norm.running_mean, rows.mean(0), atol=1e-5)
+    # BatchNorm keeps the unbiased variance of each batch; the batches here have equal sizes.
+    per_batch = torch.stack([x.var(0, unbiased=True) for x in seen]).mean(0)
+    assert torch.allclose(norm.norm.running_var, per_batch, atol=1e-5)
+    assert not norm.calibrating and norm.norm.momentum == 0.1
+    assert not recalibrate_visual_norm(probe_model("standardize"), batches)  # no norm: nothing to do
 
 
 @pytest.mark.parametrize("mode", ["center", "standardize"])

@@ -8,6 +8,10 @@ shared component that the LM's RMSNorm cannot remove, and once hid a total colla
   frames)? A blind model had within-frame cosine 1.0000 and 0.2% variation across frames.
 - :func:`synthetic_probe`: trains a fresh model on a one-frame task whose answer is only in the
   frame (a red square left or right), and reports held-out greedy accuracy (chance 0.5).
+- :func:`heading_probe`: the same on real BabyAI frames, the agent's heading (chance 0.25): one
+  small triangle among walls and objects. Per-frame centring passes the synthetic probe and fails
+  this one (the mean of a centred frame is zero, so an LM whose attention starts uniform gets
+  nothing from the frame); ``"batch"`` normalisation passes both.
 - :func:`teacher_forced`: the greedy constrained prediction of the last action of held-out spans
   against the majority-action rate of those targets: a model that plays the action prior scores
   the majority rate.
@@ -27,7 +31,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from gea_agent.mllm.model import GEAModel
+from gea_agent.mllm.model import GEAModel, recalibrate_visual_norm
 from gea_agent.mllm.prompt import IGNORE, TokenSequence, prompt_text
 from gea_agent.mllm.text import train_bpe_tokenizer
 from gea_envs.core import EmbodimentSpec
@@ -115,9 +119,74 @@ def synthetic_probe(backbone: str = "tiny", visual_tokens_mode: str = "center", 
         optimizer.step()
         optimizer.zero_grad()
     model.eval()
+    calibration = [model.pixels([synthetic_frame(int(k), rng, size) for k in rng.integers(0, 2, 32)])[:, 0]
+                   for _ in range(8)]
+    recalibrate_visual_norm(model, calibration)  # "batch" mode: statistics of the final weights
     test_rng = np.random.default_rng(seed + 10_000)
     labels = test_rng.integers(0, 2, held_out)
     return _greedy_accuracy(model, [synthetic_frame(int(k), test_rng, size) for k in labels], labels)
+
+
+# -- the heading probe on real BabyAI frames -----------------------------------------------------------------
+HEADINGS = ("east", "south", "west", "north")  # MiniGrid's agent_dir 0..3
+HEADING_SPEC = EmbodimentSpec("probe", "heading", "navigation", "agent", "text", "discrete", "a probe agent",
+                              "one of: " + ", ".join(HEADINGS), "BabyAI", "top-down", text_actions=HEADINGS)
+
+
+def babyai_heading_frames(count: int, seed: int, level: str = "GoToRedBallNoDists",
+                          render_size: int = 128) -> tuple[list[np.ndarray], np.ndarray]:
+    """``count`` real BabyAI frames (the env's full-grid render) and the agent's heading in each.
+
+    The answer is one small triangle's orientation among walls, grid lines and objects: the
+    grounding a BabyAI policy needs first, unlike the synthetic square, which stands alone.
+    """
+    import gymnasium as gym
+
+    import gea_envs  # noqa: F401  (registers the ids)
+
+    env = gym.make(f"gea/BabyAI-{level}-v0", render_size=render_size)
+    rng = np.random.default_rng(seed)
+    frames, labels = [], []
+    for _ in range(count):
+        observation, _ = env.reset(seed=int(rng.integers(1 << 30)))
+        for _ in range(int(rng.integers(0, 4))):  # the level's start heading is not uniform
+            observation, *_ = env.step("turn left")
+        frames.append(observation["rgb"])
+        labels.append(int(env.unwrapped.level.agent_dir))
+    env.close()
+    return frames, np.asarray(labels)
+
+
+def heading_probe(backbone: str = "tiny", visual_tokens_mode: str = "batch", updates: int = 600,
+                  batch_size: int = 16, lr: float = 1e-3, seed: int = 0, train_frames: int = 2000,
+                  held_out: int = 200, vision_stem: str | None = None) -> float:
+    """Held-out greedy accuracy (chance 0.25) after ``updates`` SFT steps on the BabyAI heading probe."""
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    frames, labels = babyai_heading_frames(train_frames + held_out, seed)
+    text = train_bpe_tokenizer([prompt_text(HEADING_SPEC, "which way"), *HEADINGS], 300)
+    model = GEAModel.build(GEAModel.build_config(backbone, vision_stem=vision_stem, context=1,
+                                                 visual_tokens=visual_tokens_mode), text, seed=seed)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=lr)
+    model.train()
+    for _ in range(updates):
+        rows = rng.integers(0, train_frames, batch_size)
+        sequences = [model.example(HEADING_SPEC, "which way", np.zeros((1, 1, 1, 3), np.uint8),
+                                   [HEADINGS[labels[k]]]) for k in rows]
+        loss = model(model.collate(sequences, [frames[k] for k in rows]))
+        loss.backward()
+        optimizer.step()
+        optimizer.zero_grad()
+    model.eval()
+    recalibrate_visual_norm(model, [model.pixels(frames[k: k + 32])[:, 0] for k in range(0, 256, 32)])
+    from gea_agent.mllm.policy import GEAPolicy
+
+    policy = GEAPolicy(model)
+    test = list(range(train_frames, train_frames + held_out))
+    for slot in range(len(test)):
+        policy.start(slot, HEADING_SPEC, "which way")
+    actions = policy.act(list(range(len(test))), [frames[k] for k in test])
+    return float(np.mean([a == HEADINGS[labels[k]] for a, k in zip(actions, test, strict=True)]))
 
 
 # -- teacher-forced accuracy on held-out spans ---------------------------------------------------------------

@@ -81,8 +81,67 @@ def _standardize_frame_tokens(tokens: torch.Tensor) -> torch.Tensor:
     return centred / centred.pow(2).mean(dim=(1, 2), keepdim=True).add(1e-6).sqrt()
 
 
-# name -> the function applied to the projector's output of every frame.
-VISUAL_TOKEN_MODES = {"none": None, "center": _center_frame_tokens, "standardize": _standardize_frame_tokens}
+class VisualTokenNorm(nn.Module):
+    """Batch normalisation of the visual tokens over frames *and* patches, per channel (no affine).
+
+    It removes what every token of every frame shares (the background's embedding, the collapse of
+    docs/gea.md) like the per-frame modes do, but keeps what distinguishes one frame from another:
+    after per-frame centring the mean of a frame's tokens is zero by construction, so an LM whose
+    attention starts uniform receives *nothing* from the frame and must first learn to attend to
+    the right patch before any gradient tells it what the patch means (a saddle: a real-frame probe
+    of the agent's heading stayed at chance for 1,000 updates). Statistics of the batch while
+    training with gradients; the running statistics (saved with the checkpoint) otherwise, so
+    acting is deterministic and independent of what else is in the batch.
+    """
+
+    def __init__(self, channels: int, momentum: float = 0.1):
+        super().__init__()
+        self.norm = nn.BatchNorm1d(channels, affine=False, momentum=momentum)
+        self.calibrating = False  # see recalibrate_visual_norm
+
+    def forward(self, tokens: torch.Tensor) -> torch.Tensor:
+        use_batch = (self.training and torch.is_grad_enabled()) or self.calibrating
+        flat = tokens.reshape(-1, tokens.shape[-1])
+        momentum = 0.0
+        if use_batch:
+            self.norm.num_batches_tracked += 1
+            # momentum None: a cumulative average (nn.BatchNorm's convention), used by recalibration
+            momentum = self.norm.momentum or 1.0 / float(self.norm.num_batches_tracked)
+        out = nn.functional.batch_norm(flat, self.norm.running_mean, self.norm.running_var,
+                                       training=use_batch, momentum=momentum, eps=self.norm.eps)
+        return out.reshape(tokens.shape)
+
+
+# name -> the function applied to the projector's output of every frame ("batch": a VisualTokenNorm).
+VISUAL_TOKEN_MODES = {"none": None, "center": _center_frame_tokens, "standardize": _standardize_frame_tokens,
+                      "batch": VisualTokenNorm}
+TOKEN_NORM = "gea_token_norm"  # the VisualTokenNorm's attribute name on the projector (and in the weights)
+
+
+@torch.no_grad()
+def recalibrate_visual_norm(model: nn.Module, pixel_batches: Sequence[torch.Tensor]) -> bool:
+    """Replace a :class:`VisualTokenNorm`'s running statistics by their exact average over
+    ``pixel_batches`` (``(frames, 3, S, S)`` each) at the current weights ("precise BN").
+
+    The running averages lag behind weights that are still moving; a checkpoint saved mid-training
+    would otherwise act with statistics of earlier weights. Returns False when there is no norm.
+    """
+    backbone = getattr(model, "backbone", model)
+    norm = getattr(backbone.model.multi_modal_projector, TOKEN_NORM, None)
+    if norm is None:
+        return False
+    momentum = norm.norm.momentum
+    norm.norm.reset_running_stats()
+    norm.norm.momentum = None  # a cumulative average over the batches below
+    norm.calibrating = True
+    try:
+        dtype = next(backbone.parameters()).dtype
+        for pixels in pixel_batches:
+            backbone.model.get_video_features(pixels[None].to(norm.norm.running_mean.device, dtype))
+    finally:
+        norm.calibrating = False
+        norm.norm.momentum = momentum
+    return True
 
 
 def apply_visual_token_mode(backbone: nn.Module, mode: str) -> None:
@@ -90,13 +149,22 @@ def apply_visual_token_mode(backbone: nn.Module, mode: str) -> None:
 
     The projector maps every patch of a frame, ``(frames, patches, vision_d) -> (frames, patches, d)``,
     before LLaVA-OV pools the patches and appends the newline embedding; a per-frame statistic
-    there is exactly "per frame". Idempotent: a previous hook of this function is replaced.
+    there is exactly "per frame". Idempotent: a previous hook of this function is replaced, and an
+    existing :class:`VisualTokenNorm` (with its statistics) is kept.
     """
     projector = backbone.model.multi_modal_projector
     for handle in getattr(projector, "_gea_visual_hooks", []):
         handle.remove()
     projector._gea_visual_hooks = []
     transform = VISUAL_TOKEN_MODES[mode]
+    if transform is VisualTokenNorm:
+        if not isinstance(getattr(projector, TOKEN_NORM, None), VisualTokenNorm):
+            weight = projector.linear_2.weight
+            norm = VisualTokenNorm(backbone.config.text_config.hidden_size).to(weight.device, weight.dtype)
+            projector.add_module(TOKEN_NORM, norm)
+        transform = getattr(projector, TOKEN_NORM)
+    elif hasattr(projector, TOKEN_NORM):
+        delattr(projector, TOKEN_NORM)
     if transform is not None:
         handle = projector.register_forward_hook(lambda _module, _inputs, output: transform(output))
         projector._gea_visual_hooks.append(handle)
@@ -137,24 +205,32 @@ def apply_vision_stem(backbone: nn.Module, stem: str) -> None:
         raise ValueError(f"vision_stem={stem!r}; known: 'patch', 'conv'")
 
 
-def _load_with_stem(path: Path, stem: str, dtype: torch.dtype) -> nn.Module:
-    """A saved backbone with a vision stem transformers does not know: load the rest, then the stem's weights."""
+def _load_with_extras(path: Path, stem: str, visual_tokens: str, dtype: torch.dtype) -> nn.Module:
+    """A saved backbone with modules transformers does not know (a conv stem, a VisualTokenNorm):
+    load the rest with ``from_pretrained``, add the modules, then load their weights and statistics."""
     from safetensors.torch import load_file
     from transformers import LlavaOnevisionForConditionalGeneration
     from transformers.utils import logging
 
     verbosity = logging.get_verbosity()
-    logging.set_verbosity_error()  # the stem's weights are "unexpected" to transformers; they are loaded below
+    logging.set_verbosity_error()  # the extra weights are "unexpected" to transformers; they are loaded below
     try:
         backbone = LlavaOnevisionForConditionalGeneration.from_pretrained(str(path), dtype=dtype)
     finally:
         logging.set_verbosity(verbosity)
     apply_vision_stem(backbone, stem)
-    marker = "embeddings.patch_embedding."
-    state = {}
+    apply_visual_token_mode(backbone, visual_tokens)
+    saved: dict[str, torch.Tensor] = {}
     for shard in sorted(path.glob("*.safetensors")):
-        state.update({k.split(marker, 1)[1]: v for k, v in load_file(str(shard)).items() if marker in k})
-    backbone.model.vision_tower.embeddings.patch_embedding.load_state_dict(state, strict=True)
+        saved.update(load_file(str(shard)))
+    extras = {"embeddings.patch_embedding.": backbone.model.vision_tower.embeddings.patch_embedding}
+    if visual_tokens == "batch":
+        extras[f"multi_modal_projector.{TOKEN_NORM}."] = getattr(backbone.model.multi_modal_projector, TOKEN_NORM)
+    for marker, module in extras.items():
+        if marker.startswith("embeddings.") and stem == "patch":
+            continue  # transformers loaded SigLIP's own patch embedding
+        state = {k.split(marker, 1)[1]: v for k, v in saved.items() if marker in k}
+        module.load_state_dict(state, strict=True)
     return backbone.to(dtype)
 
 
@@ -262,11 +338,12 @@ class GEAModel(nn.Module):
         if not (directory / CONFIG_FILE).is_file():
             raise FileNotFoundError(f"{directory} is not a GEA checkpoint (no {CONFIG_FILE})")
         config = GEAConfig.from_dict(json.loads((directory / CONFIG_FILE).read_text()))
-        if config.backbone.vision_stem == "patch":
+        if config.backbone.vision_stem == "patch" and config.visual_tokens != "batch":
             backbone = LlavaOnevisionForConditionalGeneration.from_pretrained(str(directory / BACKBONE_DIR),
                                                                               dtype=dtype)
-        else:  # transformers does not know the stem: build the architecture, then load every weight
-            backbone = _load_with_stem(directory / BACKBONE_DIR, config.backbone.vision_stem, dtype)
+        else:  # modules transformers does not know: build the architecture, then load every weight
+            backbone = _load_with_extras(directory / BACKBONE_DIR, config.backbone.vision_stem,
+                                         config.visual_tokens, dtype)
         text_tokenizer = load_text_tokenizer(directory / BACKBONE_DIR)
         action_dir = directory / ACTION_TOKENIZER_DIR
         action_tokenizer = ActionTokenizer.load(action_dir) if action_dir.is_dir() else None

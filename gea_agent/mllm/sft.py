@@ -34,7 +34,7 @@ import torch
 
 from gea_agent.data import open_source
 from gea_agent.data.sampler import Span, SpanSampler
-from gea_agent.mllm.model import VISUAL_TOKEN_MODES, GEAModel
+from gea_agent.mllm.model import VISUAL_TOKEN_MODES, GEAModel, recalibrate_visual_norm
 from gea_agent.mllm.prompt import prompt_text
 from gea_agent.mllm.text import train_bpe_tokenizer
 
@@ -65,7 +65,10 @@ class SFTConfig:
     image_size: int | None = None  # override the backbone config's (tiny configs only)
     # Per-frame normalisation of the visual tokens at the projector output, for models built from
     # scratch (gea_agent.mllm.model.VISUAL_TOKEN_MODES); a pretrained --backbone keeps LLaVA-OV's "none".
-    visual_tokens: str = "standardize"
+    visual_tokens: str = "batch"
+    # "batch" mode: the spans whose frames give the exact normalisation statistics saved with each
+    # checkpoint and used for validation (gea_agent.mllm.model.recalibrate_visual_norm).
+    calibration_spans: int = 512
     vision_stem: str = "patch"  # "conv": 3x3 convolutions over the patch grid (models built from scratch)
     patch_size: int | None = None
     save_every: int = 500
@@ -174,6 +177,14 @@ def validate(model: GEAModel, sampler: SpanSampler, samples: int, batch_size: in
     return result
 
 
+def calibrate(model: GEAModel, sampler: SpanSampler, spans: int, batch_size: int) -> None:
+    """Exact visual-token norm statistics at the current weights, from the first training spans'
+    frames (fixed indices, no random state used: an interrupted run resumes identically)."""
+    frames = [frame for i in range(spans) for frame in sampler.sample(i).frames]
+    batches = [model.pixels(frames[k: k + batch_size])[:, 0] for k in range(0, len(frames), batch_size)]
+    recalibrate_visual_norm(model, batches)
+
+
 def save_checkpoint(accelerator: Any, model: GEAModel, optimizer: Any, scheduler: Any, step: int,
                     config: SFTConfig) -> None:
     """The checkpoint (a complete GEA model) and the trainer state, each written then renamed."""
@@ -223,6 +234,10 @@ def train(config: SFTConfig, log: Any = print) -> Path:
     run_file = out / RUN_FILE
     if run_file.exists():
         previous = json.loads(run_file.read_text())
+        # Settings added after a run started are compared at their defaults (they were implied).
+        defaults = SFTConfig(data=config.data, out=config.out).identity()
+        previous["identity"] = {**{k: v for k, v in defaults.items() if k not in previous["identity"]},
+                                **previous["identity"]}
         if previous["identity"] != config.identity():
             changed = sorted(k for k in config.identity() if previous["identity"].get(k) != config.identity()[k])
             raise ValueError(f"{out} holds a run with other settings ({changed}); use another --out")
@@ -290,14 +305,18 @@ def train(config: SFTConfig, log: Any = print) -> Path:
                 entry["loss"] = sum(entry.values()) / max(1, len(entry))
                 entry.update(lr=scheduler.get_last_lr()[0], samples_per_s=samples_done / elapsed)
                 window.clear()
-            if val_sampler is not None and (step % config.val_every == 0 or step == config.steps):
+            saving = step % config.save_every == 0 or step == config.steps
+            validating = val_sampler is not None and (step % config.val_every == 0 or step == config.steps)
+            if (saving or validating) and unwrapped.config.visual_tokens == "batch":
+                calibrate(unwrapped, sampler, config.calibration_spans, config.batch_size)
+            if validating:
                 entry.update(validate(unwrapped, val_sampler, config.val_samples, config.batch_size))
             if entry and accelerator.is_main_process:
                 entry = {"step": step, "elapsed_s": round(time.perf_counter() - t0, 1), **entry}
                 log_file.write(json.dumps(entry) + "\n")
                 log_file.flush()
                 log(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in entry.items()))
-            if step % config.save_every == 0 or step == config.steps:
+            if saving:
                 save_checkpoint(accelerator, unwrapped, optimizer, scheduler, step, config)
     return out
 
@@ -314,14 +333,14 @@ def parse_args(argv: list[str] | None) -> SFTConfig:
     parser.add_argument("--backbone", default=defaults.backbone,
                         help="config name (test, tiny, llava-ov-0.5b) or a local LLaVA-OneVision checkpoint dir")
     for name in ("steps", "batch_size", "grad_accum", "context", "seed", "text_vocab", "save_every", "val_every",
-                 "val_samples", "log_every", "image_size", "patch_size"):
+                 "calibration_spans", "val_samples", "log_every", "image_size", "patch_size"):
         parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=getattr(defaults, name))
     for name in ("lr", "weight_decay", "warmup_fraction", "max_grad_norm"):
         parser.add_argument(f"--{name.replace('_', '-')}", type=float, default=getattr(defaults, name))
     parser.add_argument("--weights", help="dataset weights: 'paper' or name=w,... (default: equal)")
     parser.add_argument("--span-mode", choices=["paper", "every_target"], default=defaults.span_mode)
     parser.add_argument("--visual-tokens", choices=sorted(VISUAL_TOKEN_MODES), default=defaults.visual_tokens,
-                        help="per-frame normalisation of the visual tokens of a model built from scratch "
+                        help="normalisation of the visual tokens of a model built from scratch "
                         f"(default {defaults.visual_tokens}; 'none' = LLaVA-OV as published)")
     parser.add_argument("--vision-stem", choices=["patch", "conv"], default=defaults.vision_stem,
                         help="vision stem of a model built from scratch (default: SigLIP's patch embedding)")
