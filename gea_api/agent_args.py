@@ -59,6 +59,7 @@ class AgentParam:
     default: Any = REQUIRED
     help: str = ""
     optional_none: bool = False  # the annotation allows None (``str | None``)
+    free_text: bool = False  # commas allowed: the one string of an old-style factory (``scheme:A,B``)
 
     @property
     def required(self) -> bool:
@@ -95,7 +96,7 @@ class AgentParam:
                 return self.kind(text)
             except ValueError:
                 raise self._bad(value, agent) from None
-        if (not text and self.required) or "," in text:  # a comma would split it on the command line
+        if (not text and self.required) or ("," in text and not self.free_text):  # --agent-args splits on commas
             raise self._bad(value, agent)
         return text
 

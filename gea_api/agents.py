@@ -134,7 +134,11 @@ class AgentRef:
     @property
     def spec(self) -> str:
         """The agent in the option syntax, ``sb3 --agent-args path=x,sample=true``: the resume
-        identity, and a spec :func:`make_agent` builds (the runner sends it to its workers)."""
+        identity, and a spec :func:`make_agent` builds (the runner sends it to its workers). A
+        scheme whose factory takes one string keeps the old spelling, ``scheme:ARG`` (ARG may hold
+        commas)."""
+        if ":" not in self.name and list(self.args) == ["arg"] and self.name not in LEGACY_SCHEMES:
+            return f"{self.name}:{self.args['arg']}"
         return f"{self.name}{SPEC_ARGS}{format_args(self.args)}" if self.args else self.name
 
     def identity(self) -> dict[str, Any]:
@@ -223,7 +227,7 @@ def _params(name: str) -> tuple[AgentParam, ...]:
     factory = _factory(name)
     params = signature_params(factory)
     if _takes_one_string(factory):  # the one-string convention: the argument may be left out
-        return (AgentParam("arg", str, None, optional_none=True),)
+        return (AgentParam("arg", str, None, optional_none=True, free_text=True),)
     return params
 
 

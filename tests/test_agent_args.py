@@ -180,3 +180,26 @@ def test_a_state_based_sb3_policy_is_privileged_and_a_pixel_one_is_not():
 
     assert is_privileged(make_agent("sb3", "path=dmc-cartpole-swingup-sac-state"))  # trained on privileged_state
     assert not is_privileged(make_agent("sb3", "path=babyai-GoToRedBallNoDists-ppo,sample=true"))
+
+
+def test_a_one_string_factory_keeps_its_old_spelling_commas_included():
+    from gea_api import agents
+
+    class Echo:
+        def __init__(self, arg):
+            self.action = arg
+
+        def reset(self, *a):
+            pass
+
+        def act(self, observations, slots):
+            return [self.action for _ in slots]
+
+    agents.register_agent("echo-test")(Echo)
+    try:
+        ref = resolve_agent("echo-test:go, then stop")
+        assert ref == resolve_agent("echo-test", {"arg": "go, then stop"}) and ref.spec == "echo-test:go, then stop"
+        assert make_agent(ref.spec).action == "go, then stop"  # what a worker builds from the spec
+        assert make_agent("echo-test").action is None  # the argument may be left out, as before
+    finally:
+        agents._REGISTRY.pop("echo-test")
