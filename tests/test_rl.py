@@ -190,6 +190,29 @@ def test_constrained_log_probs_sum_to_one_over_every_valid_text_action(checkpoin
         actor.evaluate([Sample(sample.context_ids, sample.pixels, (actor.model.eos_id,), trie, 0)])
 
 
+def test_the_update_scores_with_the_frozen_model_as_it_acted_batch_normalised_visual_tokens_included(
+        babyai_spec, tokenizer):
+    # gea-sft's visual_tokens="batch" normalises with the minibatch's statistics in train mode: the
+    # update must not (the PPO ratio would compare two encoders) nor move the running statistics.
+    corpus = [prompt_text(babyai_spec, "go to the red ball"), *babyai_spec.text_actions]
+    model = GEAModel.build(GEAModel.build_config("test", visual_tokens="batch"), tokenizer, check_texts=corpus,
+                           seed=1)
+    torch.manual_seed(0)
+    actor = GEAActorCritic(model, num_tasks=1, lora_r=4, lora_alpha=8, lora_dropout=0.0, value_hidden=16).eval()
+    perturb_lora(actor)
+    buffers = {k: v.clone() for k, v in actor.model.backbone.named_buffers() if "norm" in k}
+    assert buffers  # the norm's running mean / var / count
+    actor.start(0, babyai_spec, "go to the red ball", task=0, seed=3)
+    actor.act([0], frames(1, 0))
+    steps = [actor.act([0], frames(1, k)) for k in (1, 2)]
+    actor.train()
+    log_probs, _, _ = actor.evaluate([s.samples[0] for s in steps])
+    log_probs.sum().backward()  # gradients on, as in the update
+    assert torch.allclose(log_probs.detach(), torch.cat([s.log_probs for s in steps]), atol=1e-4)
+    assert all(torch.equal(v, dict(actor.model.backbone.named_buffers())[k]) for k, v in buffers.items())
+    assert actor.value_mlp.training and not actor.model.training  # what trains is in train mode
+
+
 def test_prefix_cached_rollout_equals_re_encoding_and_the_leaderboard_policy(checkpoint, babyai_spec):
     actor = make_actor(checkpoint)
     reference = GEAPolicy(GEAModel.load(checkpoint))  # LoRA's B = 0: the actor is still the base model

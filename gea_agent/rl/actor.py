@@ -138,6 +138,25 @@ class GEAActorCritic(nn.Module):
         self._masks: dict[tuple[int, tuple[int, ...]], torch.Tensor] = {}
         self.last_logits: list[torch.Tensor] = []  # each decoded token's logits restricted to the valid ids
 
+    def train(self, mode: bool = True) -> GEAActorCritic:
+        """Train mode for what trains (LoRA dropout, the value MLP); the frozen GEA model stays in eval mode.
+
+        So a frozen layer with state behaves in the update as it did in the rollout and never
+        moves: batch-normalised visual tokens (gea-sft's ``visual_tokens="batch"``) use their
+        running statistics instead of the minibatch's (which would make the PPO ratio compare two
+        different encoders) and do not update them (buffers outside LoRA would drift, unsaved by
+        :meth:`trainable_state`, and break exact resume).
+        """
+        from peft.tuners.lora import LoraLayer
+
+        super().train(mode)
+        if mode:
+            self.model.eval()
+            for module in self.model.modules():
+                if isinstance(module, LoraLayer):
+                    module.lora_dropout.train()
+        return self
+
     # -- pieces ----------------------------------------------------------------------------------------
     @property
     def backbone(self) -> nn.Module:
