@@ -1,14 +1,16 @@
 """gea-rl rollout speed: env steps/s of the actor with and without the prompt-prefix KV cache, side by side.
 
-``--batch`` BabyAI envs (default 8) are stepped in-process, the actor samples one constrained
+``--batch`` envs (default 8 BabyAI) are stepped in-process, the actor samples one constrained
 action per env per step (LoRA attached, as in ``gea-rl``). The two modes alternate in rounds of
 ``--steps`` steps on the same envs and model, so load from other jobs hits both alike; each mode
 reports the median of its rounds. The model is a random ``--backbone`` (speed does not depend on
-the weights) or ``--checkpoint``.
+the weights) or ``--checkpoint``. ``--env-workers N`` times a third mode: the prefix-cached actor
+with its envs in N worker processes (``gea-rl --env-workers``; its own copy of the envs).
 
 Usage:
     python benchmarks/gea_rollout_speed.py                        # tiny backbone, batch 8, 1 thread
     python benchmarks/gea_rollout_speed.py --backbone small --rounds 5
+    python benchmarks/gea_rollout_speed.py --env gea/LangR-train-v0 --env-workers 2
 """
 
 from __future__ import annotations
@@ -18,14 +20,42 @@ import statistics
 import sys
 import time
 
-import gymnasium as gym
 import torch
 
-import gea_envs
 from gea_agent.mllm import GEAModel
 from gea_agent.mllm.prompt import prompt_text
 from gea_agent.mllm.text import train_bpe_tokenizer
 from gea_agent.rl.actor import GEAActorCritic
+from gea_agent.rl.envs import EnvPool, ProcessEnvPool
+
+
+class Rollout:
+    """One mode's envs (a pool) and their slots in the shared actor."""
+
+    def __init__(self, actor: GEAActorCritic, pool: EnvPool | ProcessEnvPool, first_slot: int):
+        self.actor, self.pool = actor, pool
+        self.slots = list(range(first_slot, first_slot + len(pool)))
+        self.specs = pool.specs()
+        first = pool.reset({index: index for index in range(len(pool))})
+        self.observations = [first[index] for index in range(len(pool))]
+        self.episodes = len(pool)
+        for index, slot in enumerate(self.slots):
+            actor.start(slot, self.specs[index], self.observations[index]["instruction"], task=0, seed=index)
+
+    def run(self, steps: int, prefix_cache: bool) -> float:
+        started = time.perf_counter()
+        for _ in range(steps):
+            step = self.actor.act(self.slots, [o["rgb"] for o in self.observations], prefix_cache=prefix_cache)
+            ended = {}
+            for index, (obs, _, terminated, truncated, _) in enumerate(self.pool.step(step.actions)):
+                self.observations[index] = obs
+                if terminated or truncated:
+                    ended[index] = self.episodes
+                    self.episodes += 1
+            for index, obs in self.pool.reset(ended).items():
+                self.observations[index] = obs
+                self.actor.start(self.slots[index], self.specs[index], obs["instruction"], task=0, seed=ended[index])
+        return steps * len(self.slots) / (time.perf_counter() - started)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -38,11 +68,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=16, help="env steps per env per round")
     parser.add_argument("--rounds", type=int, default=3, help="rounds per mode (alternating)")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--render-size", type=int, default=None, help="default: the env's")
+    parser.add_argument("--env-workers", type=int, default=0, help="also time the envs in N worker processes")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
 
-    envs = [gym.make(args.env, split="train") for _ in range(args.batch)]
-    spec = gea_envs.spec_of(envs[0])
+    local = EnvPool([args.env] * args.batch, render_size=args.render_size)
+    spec = local.specs()[0]
     if args.checkpoint:
         model = GEAModel.load(args.checkpoint)
     else:
@@ -50,39 +82,32 @@ def main(argv: list[str] | None = None) -> int:
         model = GEAModel.build(GEAModel.build_config(args.backbone), train_bpe_tokenizer(corpus, 400),
                                check_texts=corpus)
     actor = GEAActorCritic(model, num_tasks=1, lora_r=8, lora_alpha=16, lora_dropout=0.0, value_hidden=64).eval()
-    observations = []
-    for slot, env in enumerate(envs):
-        obs, _ = env.reset(seed=slot)
-        actor.start(slot, spec, obs["instruction"], task=0, seed=slot)
-        observations.append(obs)
-    slots = list(range(args.batch))
-
-    def run(prefix_cache: bool) -> float:
-        started = time.perf_counter()
-        for _ in range(args.steps):
-            step = actor.act(slots, [o["rgb"] for o in observations], prefix_cache=prefix_cache)
-            for slot, (env, action) in enumerate(zip(envs, step.actions, strict=True)):
-                obs, _, terminated, truncated, _ = env.step(action)
-                if terminated or truncated:
-                    obs, _ = env.reset()
-                    actor.start(slot, spec, obs["instruction"], task=0, seed=slot)
-                observations[slot] = obs
-        return args.steps * args.batch / (time.perf_counter() - started)
-
-    run(True)  # warm-up (allocations, first prompt caches)
-    rates: dict[bool, list[float]] = {True: [], False: []}
+    # Both in-process modes share the envs (as before); the worker mode has its own copies.
+    in_process = Rollout(actor, local, 0)
+    modes = {"prefix cache": (in_process, True), "re-encoding": (in_process, False)}
+    if args.env_workers:
+        workers = ProcessEnvPool([args.env] * args.batch, render_size=args.render_size, workers=args.env_workers)
+        modes[f"{args.env_workers} env workers"] = (Rollout(actor, workers, args.batch), True)
+    for rollout, cached in modes.values():
+        rollout.run(1, cached)  # warm-up (allocations, first prompt caches)
+    rates: dict[str, list[float]] = {name: [] for name in modes}
     for _ in range(args.rounds):
-        for mode in (True, False):
-            rates[mode].append(run(mode))
-    cached, plain = statistics.median(rates[True]), statistics.median(rates[False])
+        for name, (rollout, cached) in modes.items():
+            rates[name].append(rollout.run(args.steps, cached))
+    median = {name: statistics.median(r) for name, r in rates.items()}
     prompt = len(actor.slots[0].prompt_ids)
     window = model.config.context * model.config.backbone.tokens_per_frame
     print(f"{args.env} x {args.batch} envs, {model.config.backbone.name} backbone "
           f"({sum(p.numel() for p in model.parameters()) / 1e6:.2f}M parameters), {args.threads} thread(s); "
           f"prompt {prompt} tokens, window up to {window} frame tokens + actions")
-    print(f"prefix cache:  {cached:7.1f} env steps/s  (rounds: {', '.join(f'{r:.1f}' for r in rates[True])})")
-    print(f"re-encoding:   {plain:7.1f} env steps/s  (rounds: {', '.join(f'{r:.1f}' for r in rates[False])})")
-    print(f"speed-up: {cached / plain:.2f}x")
+    for name, rate in median.items():
+        print(f"{name + ':':18s} {rate:7.1f} env steps/s  (rounds: {', '.join(f'{r:.1f}' for r in rates[name])})")
+    print(f"speed-up of the prefix cache: {median['prefix cache'] / median['re-encoding']:.2f}x")
+    if args.env_workers:
+        worker_rate = median[f"{args.env_workers} env workers"]
+        print(f"env workers vs in process (both prefix-cached): {worker_rate / median['prefix cache']:.2f}x")
+        modes[f"{args.env_workers} env workers"][0].pool.close()
+    local.close()
     return 0
 
 

@@ -392,6 +392,7 @@ def sft_loss_of(model_dir: Path, data: Path, spans: int = 16) -> float:
         return float(model(make_batch(model, [sampler.sample(i) for i in range(spans)])[0]))
 
 
+@pytest.mark.slow  # collects expert episodes and trains three runs
 def test_joint_sft_at_weight_zero_is_plain_ppo(sft_runs):
     plain, weight0 = (GEAModel.load(sft_runs[k]).backbone.state_dict() for k in ("plain", "weight0"))
     assert all(torch.equal(plain[k], weight0[k]) for k in plain)  # its own dropout stream: PPO's draws unchanged
@@ -402,6 +403,7 @@ def test_joint_sft_at_weight_zero_is_plain_ppo(sft_runs):
     assert logs["plain"][-1]["sft_loss"] == "nan" and math.isfinite(float(logs["weight0"][-1]["sft_loss"]))
 
 
+@pytest.mark.slow  # collects expert episodes and trains three runs
 def test_joint_sft_lowers_the_sft_loss_on_its_data_against_ppo_alone(sft_runs, sft_data, checkpoint):
     start, ppo, joint = (sft_loss_of(path, sft_data) for path in (checkpoint, sft_runs["weight0"], sft_runs["joint"]))
     assert joint < ppo and joint < start, (start, ppo, joint)

@@ -4,5 +4,7 @@
 * :mod:`gea_agent.rl.popart` -- per-task PopArt return normalisation that preserves the critic's outputs.
 * :mod:`gea_agent.rl.actor` -- the LoRA-wrapped GEA model as actor, the value MLP, prefix-KV-cached rollouts
   and the teacher-forced scoring of stored actions under the same constraints.
+* :mod:`gea_agent.rl.envs` -- the env pool (in process or worker processes) and the episode records that
+  a resume replays (an env's reset seed and its actions since).
 * :mod:`gea_agent.rl.train` -- the trainer, top to bottom (``gea-rl``).
 """

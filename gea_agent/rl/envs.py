@@ -148,38 +148,42 @@ def _check_lengths(records: Sequence[Any], observations: Sequence[Any], count: i
                          f"for {count} envs")
 
 
+def _handle(held: dict[str, _Envs], command: str, payload: Any, build: tuple[list[str], str, int | None]) -> Any:
+    """One pool command, run in the worker on its envs (``held["envs"]`` once "make" built them)."""
+    if command == "make":
+        held["envs"] = _Envs(*build)
+        return held["envs"].specs()
+    if "envs" not in held:
+        raise RuntimeError("the worker's envs were not built")
+    envs = held["envs"]
+    if command == "reset":
+        return {index: envs.reset(index, seed) for index, seed in payload.items()}
+    if command == "step":
+        return [envs.step(index, action) for index, action in enumerate(payload)]
+    if command == "records":
+        return [_record_dict(r, index) for index, r in enumerate(envs.records)]
+    if command == "restore":
+        for index, (record, obs) in enumerate(zip(*payload, strict=True)):
+            envs.restore(index, EpisodeRecord.from_dict(record), obs)
+        return None
+    if command == "close":
+        return envs.close()
+    raise ValueError(f"unknown command {command!r}")
+
+
 def _worker(conn: Any, env_ids: list[str], split: str, render_size: int | None) -> None:
     """A worker process: its envs answer the pool's commands until "close" (errors go back as text)."""
     import traceback
 
-    envs = None
+    held: dict[str, _Envs] = {}
     while True:
         command, payload = conn.recv()
         try:
-            if command == "make":
-                envs = _Envs(env_ids, split, render_size)
-                answer: Any = envs.specs()
-            elif envs is None:
-                raise RuntimeError("the worker's envs failed to build")
-            elif command == "reset":
-                answer = {index: envs.reset(index, seed) for index, seed in payload.items()}
-            elif command == "step":
-                answer = [envs.step(index, action) for index, action in enumerate(payload)]
-            elif command == "records":
-                answer = [_record_dict(r, index) for index, r in enumerate(envs.records)]
-            elif command == "restore":
-                for index, (record, obs) in enumerate(zip(*payload, strict=True)):
-                    envs.restore(index, EpisodeRecord.from_dict(record), obs)
-                answer = None
-            elif command == "close":
-                envs.close()
-                conn.send(("ok", None))
-                return
-            else:
-                raise ValueError(f"unknown command {command!r}")
-            conn.send(("ok", answer))
-        except Exception:  # the trainer raises it, with the worker's traceback
+            conn.send(("ok", _handle(held, command, payload, (env_ids, split, render_size))))
+        except Exception:  # the trainer raises it, with the worker's traceback; the worker goes on
             conn.send(("error", traceback.format_exc()))
+        if command == "close":
+            return
 
 
 class ProcessEnvPool:

@@ -9,8 +9,9 @@ gamma 0.999; L = L_PPO + 0.1 L_SFT. Choices the paper leaves open are marked "no
 
 Layout of ``--out``: ``run.json`` (settings; resuming with others is refused), ``log.csv`` (one row
 per update; TensorBoard events beside it when ``tensorboard`` is installed), ``train_state/state.pt``
-(everything a bit-identical resume needs, envs included) and ``model/``: a plain GEA checkpoint with
-LoRA merged into the LLM, so ``--agent gea:OUT/model`` needs no new loader.
+(everything a bit-identical resume needs; each env as its episode's seed + actions, replayed on
+resume: gea_agent.rl.envs) and ``model/``: a plain GEA checkpoint with LoRA merged into the LLM, so
+``--agent gea:OUT/model`` needs no new loader, and its ``rl_run.json`` (the RL budget, for describe).
 """
 
 from __future__ import annotations
