@@ -9,10 +9,15 @@
      the visual tokens, and the LM's last hidden state (what the action head reads).
 2. ``--synthetic``: trains fresh models of ``--backbone`` for each ``--modes`` on the left/right probe
    and prints held-out greedy accuracy (chance 0.5).
+3. ``--babyai heading,side``: the same on real BabyAI frames (``diagnostics.babyai_probe``), each
+   beside a small CNN trained on the same frames for the same updates (``--cnn``): the reference
+   for how hard the probe is.
 
 Usage:
     python benchmarks/gea_grounding.py --checkpoint checkpoints/gea-tiny --data runs/data/babyai-heldout-128
     python benchmarks/gea_grounding.py --synthetic --backbone tiny --modes none,center,standardize --updates 500
+    python benchmarks/gea_grounding.py --babyai heading,side --backbone tiny --modes standardize,batch \
+        --vision-stem conv --updates 1000 --batch-size 16 --cnn
 """
 
 from __future__ import annotations
@@ -28,6 +33,8 @@ from gea_agent.data import open_source
 from gea_agent.data.sampler import SpanSampler
 from gea_agent.mllm import GEAModel
 from gea_agent.mllm.diagnostics import (
+    babyai_probe,
+    babyai_probe_frames,
     last_hidden_state,
     linear_probe,
     synthetic_frame,
@@ -56,6 +63,31 @@ def checkpoint_report(checkpoint: str, data: list[str], samples: int) -> None:
           f"raw LM last hidden state {on_hidden:.3f}")
 
 
+def cnn_reference(task: str, updates: int, batch_size: int, lr: float, train_frames: int = 2000,
+                  held_out: int = 200, seed: int = 0) -> float:
+    """Held-out accuracy of a small CNN (8x8/8 conv, 3x3 conv, flatten, MLP) on the same probe frames."""
+    from PIL import Image
+
+    torch.manual_seed(seed)
+    frames, labels = babyai_probe_frames(task, train_frames + held_out, seed)
+    x = torch.from_numpy(np.stack([np.asarray(Image.fromarray(f).resize((64, 64), Image.BILINEAR))
+                                   for f in frames])).permute(0, 3, 1, 2).float() / 255
+    y = torch.as_tensor(labels)
+    net = torch.nn.Sequential(torch.nn.Conv2d(3, 32, 8, 8), torch.nn.ReLU(), torch.nn.Conv2d(32, 64, 3, padding=1),
+                              torch.nn.ReLU(), torch.nn.Flatten(), torch.nn.Linear(64 * 8 * 8, 128), torch.nn.ReLU(),
+                              torch.nn.Linear(128, int(y.max()) + 1))
+    optimizer = torch.optim.Adam(net.parameters(), lr=lr)
+    generator = torch.Generator().manual_seed(seed)
+    for _ in range(updates):
+        rows = torch.randint(0, train_frames, (batch_size,), generator=generator)
+        loss = torch.nn.functional.cross_entropy(net(x[rows]), y[rows])
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    with torch.no_grad():
+        return float((net(x[train_frames:]).argmax(1) == y[train_frames:]).float().mean())
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -63,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--data", nargs="*", default=[], help="held-out dataset directories")
     parser.add_argument("--samples", type=int, default=300, help="held-out spans per dataset")
     parser.add_argument("--synthetic", action="store_true", help="train fresh models on the left/right probe")
+    parser.add_argument("--babyai", help="comma-separated BabyAI probes to train fresh models on (heading, side)")
+    parser.add_argument("--cnn", action="store_true", help="with --babyai: also train the CNN reference")
+    parser.add_argument("--vision-stem", choices=["patch", "conv"], help="stem of the fresh models (default: config's)")
     parser.add_argument("--backbone", default="tiny")
     parser.add_argument("--modes", default="none,center,standardize", help="visual-token modes to compare")
     parser.add_argument("--updates", type=int, default=500)
@@ -79,6 +114,19 @@ def main(argv: list[str] | None = None) -> int:
             print(f"synthetic left/right probe, {args.backbone} backbone, visual tokens {mode!r}: held-out "
                   f"accuracy {accuracy:.3f} after {args.updates} updates of {args.batch_size} "
                   f"({time.perf_counter() - t0:.0f} s)")
+    for task in args.babyai.split(",") if args.babyai else []:
+        for mode in args.modes.split(","):
+            t0 = time.perf_counter()
+            accuracy = babyai_probe(task, args.backbone, mode, args.updates, args.batch_size, args.lr,
+                                    vision_stem=args.vision_stem)
+            print(f"BabyAI {task!r} probe, {args.backbone} backbone ({args.vision_stem or 'default'} stem), visual "
+                  f"tokens {mode!r}: held-out accuracy {accuracy:.3f} after {args.updates} updates of "
+                  f"{args.batch_size} ({time.perf_counter() - t0:.0f} s)")
+        if args.cnn:
+            t0 = time.perf_counter()
+            accuracy = cnn_reference(task, args.updates, args.batch_size, args.lr)
+            print(f"BabyAI {task!r} probe, CNN reference: held-out accuracy {accuracy:.3f} after {args.updates} "
+                  f"updates of {args.batch_size} ({time.perf_counter() - t0:.0f} s)")
     return 0
 
 

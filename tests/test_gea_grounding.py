@@ -13,7 +13,8 @@ import torch  # noqa: E402
 from gea_agent.mllm import GEAModel  # noqa: E402
 from gea_agent.mllm.diagnostics import (  # noqa: E402
     PROBE_SPEC,
-    heading_probe,
+    babyai_probe,
+    babyai_probe_frames,
     last_hidden_state,
     linear_probe,
     synthetic_frame,
@@ -53,12 +54,22 @@ def test_batch_normalised_tokens_let_a_tiny_model_read_the_babyai_heading() -> N
     # Measured: "batch" 0.91, "standardize" 0.225 (chance 0.25) with these settings. Per-frame
     # centring makes the mean of a frame's tokens zero, so the uniform attention of a fresh LM
     # passes nothing from the frame; the heading is one small triangle, not a lone square.
-    assert heading_probe("test", "batch", updates=300, train_frames=1000) >= 0.8
+    assert babyai_probe("heading", "test", "batch", updates=300, train_frames=1000) >= 0.8
 
 
 @pytest.mark.slow
 def test_per_frame_centring_cannot_read_the_babyai_heading() -> None:
-    assert heading_probe("test", "standardize", updates=300, train_frames=1000) <= 0.4
+    assert babyai_probe("heading", "test", "standardize", updates=300, train_frames=1000) <= 0.4
+
+
+def test_babyai_probe_labels_follow_the_level_state() -> None:
+    frames_, headings = babyai_probe_frames("heading", 40, seed=1)
+    assert len(frames_) == 40 and frames_[0].shape == (128, 128, 3)
+    assert set(headings) == {0, 1, 2, 3}  # the random turns make every heading appear
+    _, sides = babyai_probe_frames("side", 40, seed=1)
+    assert set(sides) <= {0, 1, 2} and {0, 1} <= set(sides)
+    with pytest.raises(ValueError, match="unknown BabyAI probe 'colour'; known"):
+        babyai_probe_frames("colour", 1, seed=0)
 
 
 def _token_norm(model: GEAModel):

@@ -8,10 +8,11 @@ shared component that the LM's RMSNorm cannot remove, and once hid a total colla
   frames)? A blind model had within-frame cosine 1.0000 and 0.2% variation across frames.
 - :func:`synthetic_probe`: trains a fresh model on a one-frame task whose answer is only in the
   frame (a red square left or right), and reports held-out greedy accuracy (chance 0.5).
-- :func:`heading_probe`: the same on real BabyAI frames, the agent's heading (chance 0.25): one
-  small triangle among walls and objects. Per-frame centring passes the synthetic probe and fails
-  this one (the mean of a centred frame is zero, so an LM whose attention starts uniform gets
-  nothing from the frame); ``"batch"`` normalisation passes both.
+- :func:`babyai_probe`: the same on real BabyAI frames. ``"heading"``, the agent's direction (chance
+  0.25), one small triangle among walls and objects: per-frame centring passes the synthetic probe
+  and fails this one (the mean of a centred frame is zero, so an LM whose attention starts
+  uniform gets nothing from the frame); ``"batch"`` normalisation passes both. ``"side"``, where
+  the ball is relative to the agent's heading, a relation between two places.
 - :func:`teacher_forced`: the greedy constrained prediction of the last action of held-out spans
   against the majority-action rate of those targets: a model that plays the action prior scores
   the majority rate.
@@ -127,23 +128,38 @@ def synthetic_probe(backbone: str = "tiny", visual_tokens_mode: str = "center", 
     return _greedy_accuracy(model, [synthetic_frame(int(k), test_rng, size) for k in labels], labels)
 
 
-# -- the heading probe on real BabyAI frames -----------------------------------------------------------------
-HEADINGS = ("east", "south", "west", "north")  # MiniGrid's agent_dir 0..3
-HEADING_SPEC = EmbodimentSpec("probe", "heading", "navigation", "agent", "text", "discrete", "a probe agent",
-                              "one of: " + ", ".join(HEADINGS), "BabyAI", "top-down", text_actions=HEADINGS)
+# -- probes on real BabyAI frames -----------------------------------------------------------------------------
+# task -> the answers (text actions). "heading": the agent's direction (MiniGrid's agent_dir 0..3),
+# one small triangle among walls and objects. "side": where the ball is relative to where the agent
+# faces, a relation between two places (what "go to the ball" needs after finding both).
+BABYAI_PROBES = {"heading": ("east", "south", "west", "north"), "side": ("left", "right", "ahead")}
 
 
-def babyai_heading_frames(count: int, seed: int, level: str = "GoToRedBallNoDists",
-                          render_size: int = 128) -> tuple[list[np.ndarray], np.ndarray]:
-    """``count`` real BabyAI frames (the env's full-grid render) and the agent's heading in each.
+def babyai_probe_spec(task: str) -> EmbodimentSpec:
+    answers = BABYAI_PROBES[task]
+    return EmbodimentSpec("probe", task, "navigation", "agent", "text", "discrete", "a probe agent",
+                          "one of: " + ", ".join(answers), "BabyAI", "top-down", text_actions=answers)
 
-    The answer is one small triangle's orientation among walls, grid lines and objects: the
-    grounding a BabyAI policy needs first, unlike the synthetic square, which stands alone.
-    """
+
+def _ball_side(level: Any, rng: np.random.Generator) -> int:
+    ball = next(obj for obj in level.grid.grid if obj is not None and obj.type == "ball")
+    dx, dy = np.asarray(ball.cur_pos) - np.asarray(level.agent_pos)
+    fx, fy = level.dir_vec
+    ahead, right = dx * fx + dy * fy, dx * -fy + dy * fx  # grid y points down, so (-fy, fx) is "right"
+    if right == 0:
+        return 2 if ahead > 0 else int(rng.integers(0, 2))  # behind: either turn is right
+    return 1 if right > 0 else 0
+
+
+def babyai_probe_frames(task: str, count: int, seed: int, level: str = "GoToRedBallNoDists",
+                        render_size: int = 128) -> tuple[list[np.ndarray], np.ndarray]:
+    """``count`` real BabyAI frames (the env's full-grid render) and the ``task``'s answer index for each."""
     import gymnasium as gym
 
     import gea_envs  # noqa: F401  (registers the ids)
 
+    if task not in BABYAI_PROBES:
+        raise ValueError(f"unknown BabyAI probe {task!r}; known: {sorted(BABYAI_PROBES)}")
     env = gym.make(f"gea/BabyAI-{level}-v0", render_size=render_size)
     rng = np.random.default_rng(seed)
     frames, labels = [], []
@@ -151,28 +167,30 @@ def babyai_heading_frames(count: int, seed: int, level: str = "GoToRedBallNoDist
         observation, _ = env.reset(seed=int(rng.integers(1 << 30)))
         for _ in range(int(rng.integers(0, 4))):  # the level's start heading is not uniform
             observation, *_ = env.step("turn left")
+        level_state = env.unwrapped.level
         frames.append(observation["rgb"])
-        labels.append(int(env.unwrapped.level.agent_dir))
+        labels.append(int(level_state.agent_dir) if task == "heading" else _ball_side(level_state, rng))
     env.close()
     return frames, np.asarray(labels)
 
 
-def heading_probe(backbone: str = "tiny", visual_tokens_mode: str = "batch", updates: int = 600,
-                  batch_size: int = 16, lr: float = 1e-3, seed: int = 0, train_frames: int = 2000,
-                  held_out: int = 200, vision_stem: str | None = None) -> float:
-    """Held-out greedy accuracy (chance 0.25) after ``updates`` SFT steps on the BabyAI heading probe."""
+def babyai_probe(task: str = "heading", backbone: str = "tiny", visual_tokens_mode: str = "batch",
+                 updates: int = 600, batch_size: int = 16, lr: float = 1e-3, seed: int = 0,
+                 train_frames: int = 2000, held_out: int = 200, vision_stem: str | None = None) -> float:
+    """Held-out greedy accuracy after ``updates`` SFT steps of a fresh model on a BabyAI probe."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    frames, labels = babyai_heading_frames(train_frames + held_out, seed)
-    text = train_bpe_tokenizer([prompt_text(HEADING_SPEC, "which way"), *HEADINGS], 300)
+    spec = babyai_probe_spec(task)
+    frames, labels = babyai_probe_frames(task, train_frames + held_out, seed)
+    text = train_bpe_tokenizer([prompt_text(spec, "which way"), *spec.text_actions], 300)
     model = GEAModel.build(GEAModel.build_config(backbone, vision_stem=vision_stem, context=1,
                                                  visual_tokens=visual_tokens_mode), text, seed=seed)
     optimizer = torch.optim.AdamW(model.parameters(), lr=lr)
     model.train()
     for _ in range(updates):
         rows = rng.integers(0, train_frames, batch_size)
-        sequences = [model.example(HEADING_SPEC, "which way", np.zeros((1, 1, 1, 3), np.uint8),
-                                   [HEADINGS[labels[k]]]) for k in rows]
+        sequences = [model.example(spec, "which way", np.zeros((1, 1, 1, 3), np.uint8),
+                                   [spec.text_actions[labels[k]]]) for k in rows]
         loss = model(model.collate(sequences, [frames[k] for k in rows]))
         loss.backward()
         optimizer.step()
@@ -184,9 +202,9 @@ def heading_probe(backbone: str = "tiny", visual_tokens_mode: str = "batch", upd
     policy = GEAPolicy(model)
     test = list(range(train_frames, train_frames + held_out))
     for slot in range(len(test)):
-        policy.start(slot, HEADING_SPEC, "which way")
+        policy.start(slot, spec, "which way")
     actions = policy.act(list(range(len(test))), [frames[k] for k in test])
-    return float(np.mean([a == HEADINGS[labels[k]] for a, k in zip(actions, test, strict=True)]))
+    return float(np.mean([a == spec.text_actions[labels[k]] for a, k in zip(actions, test, strict=True)]))
 
 
 # -- teacher-forced accuracy on held-out spans ---------------------------------------------------------------
