@@ -1,4 +1,4 @@
-"""ManiSkill 3 on the common interface: camera frames, joint-position actions, seeds, the planner expert.
+"""ManiSkill 3 on the common interface: camera frames, relative / absolute joint actions, seeds, the planner expert.
 
 SAPIEN renders through Vulkan (Mesa >= 25 lavapipe without a GPU: scripts/install-system-deps.sh).
 The first env of a process takes ~10 s (renderer start-up) and RGB steps run at ~10-15/s on CPU,
@@ -48,6 +48,11 @@ def push(make_module_env) -> gym.Env:
     return make_or_skip(make_module_env, PUSH, render_mode="rgb_array")
 
 
+@pytest.fixture(scope="module")
+def push_abs(make_module_env) -> gym.Env:
+    """A PushCube env in the absolute pd_joint_pos mode (test split)."""
+    return make_or_skip(make_module_env, PUSH, control_mode="pd_joint_pos")
+
 
 def test_tasks_match_benchmarks_yaml():
     assert list(BENCH.tasks) == list(ms.TASKS)
@@ -84,25 +89,43 @@ def test_render_size_is_rendered_natively(make_env):
 
 def test_moving_the_arm_changes_the_frame(push):
     obs0, _ = push.reset(seed=0)
-    action = np.zeros(8, dtype=np.float32)  # every joint to the middle of its range
+    action = np.full(8, 0.5, dtype=np.float32)  # every arm joint +0.05 rad a step
     for _ in range(5):
         obs, *_ = push.step(action)
     assert not np.array_equal(obs0["rgb"], obs["rgb"])
 
 
 # -- spec and actions -------------------------------------------------------------------------
-def test_spec_is_the_panda_in_joint_position_mode(push):
+def test_spec_is_the_panda_in_relative_joint_mode_by_default(push, push_abs):
     spec = spec_of(push)
     assert isinstance(spec, EmbodimentSpec) and EmbodimentSpec.from_dict(spec.to_dict()) == spec
     assert (spec.benchmark, spec.task, spec.embodiment) == ("maniskill", "PushCube", "Franka Panda arm")
     assert (spec.action_type, spec.action_dim, spec.action_low, spec.action_high) == ("continuous", 8, -1.0, 1.0)
-    assert "pd_joint_pos" in spec.control and "base_camera" in spec.camera
-    assert push.unwrapped.sim.control_mode == "pd_joint_pos"
+    assert "pd_joint_delta_pos" in spec.control and "base_camera" in spec.camera
+    assert push.unwrapped.sim.control_mode == "pd_joint_delta_pos"
+    assert "pd_joint_pos" in spec_of(push_abs).control and push_abs.unwrapped.sim.control_mode == "pd_joint_pos"
 
 
-def test_joint_scale_is_4_radians_per_unit_clipped_to_the_joint_limits(push):
-    scale = push.unwrapped.scale
-    space = push.unwrapped.sim.action_space
+def test_unknown_control_mode_is_a_clear_error(make_env):
+    with pytest.raises(ValueError, match=r"control_mode 'pd_ee_delta_pose' is not supported"):
+        make_env(PUSH, control_mode="pd_ee_delta_pose")
+
+
+def test_relative_action_moves_each_joint_by_a_tenth_of_a_radian_per_unit(push):
+    push.reset(seed=0)
+    robot = push.unwrapped.sim.agent.robot
+    before = robot.get_qpos()[0, :7].cpu().numpy()
+    target = push.unwrapped.sim.agent.controller.controllers["arm"]
+    action = np.array([0.5, -0.5, 0.0, 1.0, 0.0, -1.0, 0.2, 1.0], dtype=np.float32)
+    push.step(action)
+    drive = target._target_qpos[0].cpu().numpy()
+    np.testing.assert_allclose(drive - before, 0.1 * action[:7], atol=1e-6)
+    np.testing.assert_array_equal(push.unwrapped.scale.to_sim(action), action)  # ManiSkill scales it itself
+
+
+def test_joint_scale_is_4_radians_per_unit_clipped_to_the_joint_limits(push_abs):
+    scale = push_abs.unwrapped.scale
+    space = push_abs.unwrapped.sim.action_space
     np.testing.assert_array_equal(scale.to_sim(-np.ones(8, dtype=np.float32)), space.low)
     np.testing.assert_array_equal(scale.to_sim(np.ones(8, dtype=np.float32)), space.high)
     action = np.array([0.25, -0.1, 0.0, -0.5, 0.0, 0.5, 0.2, -1.0], dtype=np.float32)
@@ -110,10 +133,10 @@ def test_joint_scale_is_4_radians_per_unit_clipped_to_the_joint_limits(push):
     np.testing.assert_array_equal(scale.to_sim(action), expected)
 
 
-def test_joint_scale_round_trips_joint_targets_bit_for_bit(push):
+def test_joint_scale_round_trips_joint_targets_bit_for_bit(push_abs):
     # The expert's recorded targets must reach the simulator unchanged (insertions are chaotic).
-    scale = push.unwrapped.scale
-    space = push.unwrapped.sim.action_space
+    scale = push_abs.unwrapped.scale
+    space = push_abs.unwrapped.sim.action_space
     targets = np.random.default_rng(0).uniform(space.low, space.high, size=(1000, 8)).astype(np.float32)
     for target in targets:
         np.testing.assert_array_equal(scale.to_sim(scale.to_agent(target)), target)
@@ -166,10 +189,40 @@ def test_expert_solves_push_cube_on_a_test_seed(push, run_expert):
     assert TEST.start <= result["sim_seed"] < TEST.stop
 
 
-def test_expert_refuses_an_episode_it_did_not_drive(push):
+def test_tracking_action_is_the_planned_target_minus_the_joint_position(push):
     expert = gea_envs.make_expert(push)
-    obs, _ = push.reset(seed=1)
-    push.step(np.zeros(8, dtype=np.float32))  # someone else's action: the open-loop plan no longer holds
+    obs, _ = push.reset(seed=0)
+    for _ in range(10):
+        obs, *_ = push.step(expert.act(obs))
+    qpos = push.unwrapped.sim.agent.robot.get_qpos()[0, :7].cpu().numpy()
+    target = expert.targets[10]  # the plan's pd_joint_pos action of step 10
+    action = expert.act(obs)
+    np.testing.assert_allclose(action[:7], np.clip((target[:7] - qpos) / 0.1, -1, 1), atol=1e-5)
+    assert action[7] == target[7]
+
+
+def test_tracking_expert_recovers_from_a_displaced_arm(push):
+    # The base joint turned 0.25 rad off the plan mid-episode (more than two steps' worth): the
+    # tracking expert steers back (clipped steps) and still pushes the cube; the open-loop
+    # pd_joint_pos expert refuses any episode it did not drive (below).
+    expert = gea_envs.make_expert(push)
+    obs, _ = push.reset(seed=0)
+    robot = push.unwrapped.sim.agent.robot
+    for step in range(200):
+        if step == 5:
+            qpos = robot.get_qpos().clone()
+            qpos[0, 0] += 0.25
+            robot.set_qpos(qpos)
+        obs, _, terminated, truncated, info = push.step(expert.act(obs))
+        if terminated or truncated:
+            break
+    assert info["success"] and expert.clipped_steps >= 2
+
+
+def test_open_loop_expert_refuses_an_episode_it_did_not_drive(push_abs):
+    expert = gea_envs.make_expert(push_abs)
+    obs, _ = push_abs.reset(seed=1)
+    push_abs.step(np.zeros(8, dtype=np.float32))  # someone else's action: the open-loop plan no longer holds
     with pytest.raises(RuntimeError, match="open-loop plan"):
         expert.act(obs)
 
@@ -181,9 +234,10 @@ def test_expert_before_reset_is_a_clear_error(make_env):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("control_mode", ms.CONTROL_MODES)
 @pytest.mark.parametrize("task", list(ms.TASKS))
-def test_expert_replay_reproduces_the_plan_on_every_task(make_env, run_expert, task):
-    env = make_or_skip(make_env, f"gea/ManiSkill-{task}-v0")
+def test_expert_replay_reproduces_the_plan_on_every_task(make_env, run_expert, task, control_mode):
+    env = make_or_skip(make_env, f"gea/ManiSkill-{task}-v0", control_mode=control_mode)
     expert = gea_envs.make_expert(env)
     episodes, successes = 5, 0
     for seed in range(episodes):
@@ -192,11 +246,13 @@ def test_expert_replay_reproduces_the_plan_on_every_task(make_env, run_expert, t
         while not done:
             obs, _, terminated, truncated, info = env.step(expert.act(obs))
             steps, done = steps + 1, terminated or truncated
-        # The replay on the rendering env ends exactly as the plan did on the state-only copy.
+        # The replay on the rendering env ends exactly as the plan did on the state-only copy
+        # (tracking: while no action was clipped, the drive targets are the planned ones).
         planned = expert.plan_success_step
-        assert info["success"] == (planned is not None and planned <= 200), f"{task} seed {seed}"
-        assert not info["success"] or steps == planned, f"{task} seed {seed}"
+        if control_mode == "pd_joint_pos" or expert.clipped_steps == 0:
+            assert info["success"] == (planned is not None and planned <= 200), f"{task} seed {seed}"
+            assert not info["success"] or steps == planned, f"{task} seed {seed}"
         successes += info["success"]
     rate = successes / episodes
-    print(f"ManiSkill {task}: expert success {rate:.2f} over {episodes} test episodes")
+    print(f"ManiSkill {task} ({control_mode}): expert success {rate:.2f} over {episodes} test episodes")
     assert rate >= KNOWN_EXPERT_SHORTFALLS.get(task, 0.8), f"{task}: expert success {rate:.2f}"

@@ -2,21 +2,28 @@
 
 RGB from each task's third-person ``base_camera`` (rendered natively at ``render_size`` through
 Vulkan; with no GPU that is Mesa's lavapipe, see ``scripts/install-system-deps.sh``), one
-instruction per task, continuous actions for a Franka Panda in ManiSkill's ``pd_joint_pos`` mode.
+instruction per task, continuous actions for a Franka Panda.
 
-Control mode: the paper's data used joint *velocity* control, but ManiSkill's motion-planning
-solutions (the experts) emit joint *position* targets, so the env takes those: 7 arm-joint
-targets in units of 4 rad (so [-1, 1] covers every joint's range; clipped to the joint limits),
-plus the gripper (1 open, -1 closed, as ManiSkill normalises it). Splits are disjoint seed ranges; a seed draws the
+Control mode (``control_mode``): the paper's data used joint *velocity* control, so the default is
+ManiSkill's relative ``pd_joint_delta_pos``: 7 arm-joint steps, each in [-1, 1] = +-0.1 rad from the
+current joint position per control step (20 Hz, so +-2 rad/s: a velocity command integrated over
+one step, held by the position drive), plus the gripper (absolute, 1 open, -1 closed, as ManiSkill
+normalises it). ``pd_joint_pos`` stays available: 7 absolute arm-joint targets in units of 4 rad
+(so [-1, 1] covers every joint's range; clipped to the joint limits) plus the same gripper; it is
+what ManiSkill's motion-planning solutions drive. Splits are disjoint seed ranges; a seed draws the
 object (and goal) positions, and for PegInsertionSide the peg and hole sizes too; every reset
 rebuilds the scene, so an episode depends on its seed alone, not on the ones before. An episode
 ends at ManiSkill's success (the ManiSkill2 protocol the paper follows).
 
 Expert: ManiSkill's motion-planning ``solve(env, seed=...)`` plans *and executes* a whole episode
-itself. :class:`MotionPlanningExpert` runs it once per episode on a private, state-only copy of
-the task reset with the same seed (checked to start from the identical simulator state),
-records the actions it sends, and replays them one per ``act`` call; the CPU simulation is
-deterministic, so the replay reproduces the planned episode (and its success) exactly.
+itself, in ``pd_joint_pos``. :class:`MotionPlanningExpert` runs it once per episode on a private,
+state-only ``pd_joint_pos`` copy of the task reset with the same seed (checked to start from the
+identical simulator state) and records the joint targets it sends. In ``pd_joint_delta_pos`` it
+*tracks* that plan: at step ``t`` the arm action is (planned target ``t`` - current joint position)
+/ 0.1 rad, clipped to [-1, 1], so an error (a perturbed or reconstructed action) is corrected at the
+next step; unclipped, the drive target is the planned one, so the episode follows the plan. In
+``pd_joint_pos`` it replays the targets open loop; the CPU simulation is deterministic, so the
+replay reproduces the planned episode (and its success) exactly.
 """
 
 from __future__ import annotations
@@ -35,7 +42,9 @@ from gea_envs.core import EmbodimentSpec, GEAEnv, InvalidActionMode, SimStep, Sp
 require("mani_skill", "maniskill", "ManiSkill")
 import mani_skill.envs  # noqa: E402,F401  (registers the ManiSkill task ids)
 
-CONTROL_MODE = "pd_joint_pos"  # what the motion-planning solutions drive (see the module docstring)
+PLAN_CONTROL_MODE = "pd_joint_pos"  # what the motion-planning solutions drive (see the module docstring)
+CONTROL_MODES = ("pd_joint_delta_pos", "pd_joint_pos")  # the first is the default
+CONTROL_MODE = PLAN_CONTROL_MODE  # the name benchmarks/maniskill_throughput.py's raw side imports
 CAMERA = "base_camera"
 ARM_RADIANS = 4.0  # joint angle of an arm action of 1.0 (see JointScale)
 # Largest simulator-state gap between the planning copy and the env at reset still called equal.
@@ -61,27 +70,47 @@ TASKS: dict[str, ManiSkillTask] = {
 }
 
 
-def maniskill_spec(task: str, benchmark: str = "maniskill") -> EmbodimentSpec:
+CONTROL = {
+    "pd_joint_delta_pos": (
+        "relative joint position steps (joint velocity x one control step) + gripper (ManiSkill pd_joint_delta_pos)",
+        "8-dim: the 7 arm joints' change from their current angles, in units of 0.1 radian per step, "
+        "and the gripper (1 open, -1 closed)",
+    ),
+    "pd_joint_pos": (
+        "joint position targets + gripper (ManiSkill pd_joint_pos)",
+        "8-dim: target angles of the 7 arm joints in units of 4 radians (clipped to the joint limits) "
+        "and the gripper (1 open, -1 closed)",
+    ),
+}
+
+
+def check_control_mode(control_mode: str) -> str:
+    if control_mode not in CONTROL_MODES:
+        raise ValueError(f"ManiSkill control_mode {control_mode!r} is not supported; use one of {CONTROL_MODES}")
+    return control_mode
+
+
+def maniskill_spec(task: str, benchmark: str = "maniskill", control_mode: str = CONTROL_MODES[0]) -> EmbodimentSpec:
+    control, actions = CONTROL[check_control_mode(control_mode)]
     return EmbodimentSpec(
         benchmark=benchmark,
         task=task,
         domain="static manipulation",
         embodiment="Franka Panda arm",
         action_type="continuous",
-        control="joint position targets + gripper (ManiSkill pd_joint_pos)",
+        control=control,
         action_dim=8,
         agent_description="a Franka Emika Panda robot arm with a two-finger gripper on a table",
-        actions_description=(
-            "8-dim: target angles of the 7 arm joints in units of 4 radians (clipped to the joint limits) "
-            "and the gripper (1 open, -1 closed)"
-        ),
+        actions_description=actions,
         simulator="ManiSkill 3 (SAPIEN)",
         camera="static third-person camera (base_camera) looking at the robot and the table",
     )
 
 
-def make_maniskill_sim(env_id: str, obs_mode: str, size: tuple[int, int] | None = None) -> Any:
-    """A single-env CPU ManiSkill task in ``pd_joint_pos`` mode (the raw ``BaseEnv``, no wrappers).
+def make_maniskill_sim(
+    env_id: str, obs_mode: str, size: tuple[int, int] | None = None, control_mode: str = PLAN_CONTROL_MODE
+) -> Any:
+    """A single-env CPU ManiSkill task in ``control_mode`` (the raw ``BaseEnv``, no wrappers).
 
     The TimeLimit wrapper ManiSkill adds is dropped: the episode limit is benchmarks.yaml's. The
     scene is rebuilt at every reset (``reconfiguration_freq=1``; ~0.2 s): PhysX keeps hidden state
@@ -93,7 +122,7 @@ def make_maniskill_sim(env_id: str, obs_mode: str, size: tuple[int, int] | None 
         kwargs["sensor_configs"] = {"height": size[0], "width": size[1]}
     try:
         env = gym.make(
-            env_id, obs_mode=obs_mode, control_mode=CONTROL_MODE, sim_backend="cpu", render_backend="cpu", **kwargs
+            env_id, obs_mode=obs_mode, control_mode=control_mode, sim_backend="cpu", render_backend="cpu", **kwargs
         )
     except RuntimeError as err:
         # Mesa 22's lavapipe: 'Failed to find a supported physical device "cpu"'; no Vulkan driver at
@@ -114,6 +143,8 @@ class ManiSkillEnv(GEAEnv):
         task: ``"StackCube"``, ``"PegInsertionSide"``, ``"PlugCharger"``, ``"PushCube"`` or ``"PickCube"``.
         split: ``"train"`` or ``"test"`` (disjoint seed ranges -> unseen object positions).
         render_size: ``base_camera`` image size (rendered natively, no resize).
+        control_mode: ``"pd_joint_delta_pos"`` (default: relative joint steps) or ``"pd_joint_pos"``
+            (absolute joint targets), see the module docstring.
     """
 
     def __init__(
@@ -125,9 +156,10 @@ class ManiSkillEnv(GEAEnv):
         render_mode: str | None = None,
         invalid_action: InvalidActionMode = "raise",
         benchmark: str = "maniskill",
+        control_mode: str = CONTROL_MODES[0],
     ):
         super().__init__(
-            maniskill_spec(task, benchmark),
+            maniskill_spec(task, benchmark, control_mode),
             split=split,
             splits=splits,
             render_size=render_size,
@@ -137,8 +169,9 @@ class ManiSkillEnv(GEAEnv):
         if task not in TASKS:
             raise ValueError(f"ManiSkill task {task!r} is not wired up; known: {sorted(TASKS)}")
         self.task = TASKS[task]
-        self.sim = make_maniskill_sim(self.task.env_id, "rgb", self.render_size)
-        self.scale = JointScale.of(self.sim.action_space)
+        self.control_mode = control_mode
+        self.sim = make_maniskill_sim(self.task.env_id, "rgb", self.render_size, control_mode)
+        self.scale = JointScale.of(self.sim.action_space, ARM_RADIANS if control_mode == "pd_joint_pos" else 1.0)
         self.initial_state: np.ndarray | None = None  # flat simulator state right after reset
         self._frame: np.ndarray | None = None
 
@@ -168,9 +201,11 @@ class ManiSkillEnv(GEAEnv):
 
 @dataclass(frozen=True)
 class JointScale:
-    """The map between the agent's [-1, 1] box and ManiSkill's ``pd_joint_pos`` action.
+    """The map between the agent's [-1, 1] box and ManiSkill's action.
 
-    Arm targets are joint angles divided by ``ARM_RADIANS`` (4 rad, every Panda joint limit lies
+    ``pd_joint_delta_pos``: ManiSkill's own action is already [-1, 1] (it scales the arm to +-0.1 rad
+    itself), so the factor is 1. ``pd_joint_pos``:
+    arm targets are joint angles divided by ``ARM_RADIANS`` (4 rad, every Panda joint limit lies
     within +-3.76), the gripper entry is ManiSkill's own [-1, 1]; targets are then clipped to the
     joint limits (ManiSkill leaves raw joint targets unclipped). A power-of-two factor makes both
     directions exact in float32, so the expert's recorded joint targets reach the simulator
@@ -183,12 +218,12 @@ class JointScale:
     factor: np.ndarray
 
     @classmethod
-    def of(cls, space: gym.spaces.Box) -> JointScale:
+    def of(cls, space: gym.spaces.Box, arm: float = ARM_RADIANS) -> JointScale:
         low, high = np.asarray(space.low, dtype=np.float32), np.asarray(space.high, dtype=np.float32)
-        factor = np.full(low.shape, ARM_RADIANS, dtype=np.float32)
+        factor = np.full(low.shape, arm, dtype=np.float32)
         factor[-1] = 1.0  # the gripper
         if np.any(np.abs(np.concatenate([low, high])) > factor.max()):
-            raise ValueError(f"joint limits {low}..{high} exceed +-{ARM_RADIANS} rad")
+            raise ValueError(f"joint limits {low}..{high} exceed +-{arm} (the arm's unit)")
         return cls(low, high, factor)
 
     def to_sim(self, action: np.ndarray) -> np.ndarray:
@@ -239,23 +274,37 @@ class _ActionRecorder(gym.Wrapper):
         return out
 
 
-class MotionPlanningExpert:
-    """ManiSkill's motion-planning solution, planned per episode and replayed step by step.
+def arm_step_size(sim: Any) -> float:
+    """Radians of an arm action of 1.0 in ``pd_joint_delta_pos`` (ManiSkill's Panda: 0.1)."""
+    config = sim.agent.controller.controllers["arm"].config
+    if not (config.use_delta and config.normalize_action and np.allclose(config.lower, -np.asarray(config.upper))):
+        raise ValueError(f"expected a normalised, symmetric delta arm controller, got {config}")
+    return float(np.max(config.upper))
 
-    The plan is open loop: it holds only if the expert's own actions drive the env from reset,
-    which :meth:`act` checks (the env's step count must equal the actions handed out). After the
-    plan ends (or where planning failed part-way) the expert holds its last target.
-    ``plan_success_step`` is the step at which the planned episode first succeeded on the
-    planning copy (``None``: never), so the replay's outcome is known before it runs.
+
+class MotionPlanningExpert:
+    """ManiSkill's motion-planning solution, planned per episode on a ``pd_joint_pos`` copy.
+
+    ``pd_joint_delta_pos`` (closed loop): at env step ``t`` the arm action is (planned joint target
+    ``t`` - current joint position) in units of the controller's step size, clipped to [-1, 1]; the
+    gripper entry is the planned one. ``pd_joint_pos`` (open loop): the planned targets themselves,
+    which hold only if the expert's own actions drive the env from reset, so :meth:`act` checks
+    that the env's step count equals the actions handed out. After the plan ends (or where
+    planning failed part-way) the expert holds its last target. ``plan_success_step`` is the step
+    at which the planned episode first succeeded on the planning copy (``None``: never), so the
+    open-loop replay's outcome is known before it runs (tracking reproduces it while unclipped).
     """
 
     def __init__(self, env: ManiSkillEnv):
         self.env = env
         self.solve = load_solution(env.task.solution)
         self._planner = _ActionRecorder(make_maniskill_sim(env.task.env_id, "state"))
+        self.tracking = env.control_mode != PLAN_CONTROL_MODE
+        self.step_size = arm_step_size(env.sim) if self.tracking else ARM_RADIANS
         self._episode = -1
-        self._plan: list[np.ndarray] = []
+        self.targets: list[np.ndarray] = []  # the plan's pd_joint_pos actions (radians + gripper)
         self._given = 0
+        self.clipped_steps = 0  # tracking steps of this episode whose arm action was clipped
         self.plan_success_step: int | None = None
 
     def act(self, obs: dict[str, Any]) -> np.ndarray:
@@ -263,14 +312,25 @@ class MotionPlanningExpert:
             raise RuntimeError("reset the env before asking the expert for an action")
         if self._episode != self.env.episode_id:
             self._make_plan()
-        if int(self.env.sim.elapsed_steps[0]) != self._given:
+        step = int(self.env.sim.elapsed_steps[0])
+        if not self.tracking and step != self._given:
             raise RuntimeError(
-                "the motion-planning expert replays an open-loop plan: it must choose every action of the "
-                f"episode (env is at step {int(self.env.sim.elapsed_steps[0])}, expert gave {self._given})"
+                "the motion-planning expert replays an open-loop plan in pd_joint_pos: it must choose every "
+                f"action of the episode (env is at step {step}, expert gave {self._given})"
             )
-        action = self._plan[min(self._given, len(self._plan) - 1)]
+        target = self.targets[min(step, len(self.targets) - 1)]
         self._given += 1
-        return action.copy()
+        return self._track(target) if self.tracking else self.env.scale.to_agent(target)
+
+    def _track(self, target: np.ndarray) -> np.ndarray:
+        """The relative action that moves the arm's drive target to ``target`` (clipped)."""
+        raw = (target[:7] - self._arm_qpos()) / self.step_size
+        arm = np.clip(raw, -1.0, 1.0)
+        self.clipped_steps += bool(np.any(arm != raw))
+        return np.append(arm, target[7]).astype(np.float32)
+
+    def _arm_qpos(self) -> np.ndarray:
+        return self.env.sim.agent.robot.get_qpos()[0, :7].cpu().numpy().astype(np.float64)
 
     def _make_plan(self) -> None:
         seed = self.env.sim_seed
@@ -288,12 +348,11 @@ class MotionPlanningExpert:
         if gap > STATE_TOLERANCE:
             raise RuntimeError(f"planning copy of {self.env.task.env_id} seed {seed} starts {gap:.2e} off the env")
         self.plan_success_step = self._planner.first_success
-        actions = self._planner.actions or [self._hold_action()]
-        self._plan = [self.env.scale.to_agent(a) for a in actions]
+        self.targets = self._planner.actions or [self._hold_target()]
         self._episode = self.env.episode_id
         self._given = 0
+        self.clipped_steps = 0
 
-    def _hold_action(self) -> np.ndarray:
+    def _hold_target(self) -> np.ndarray:
         """Keep the arm where it is with the gripper open (nothing was planned at all)."""
-        qpos = self.env.sim.agent.robot.get_qpos()[0, :7].cpu().numpy()
-        return np.append(qpos, 1.0).astype(np.float32)
+        return np.append(self._arm_qpos(), 1.0).astype(np.float32)
