@@ -446,3 +446,26 @@ def test_env_worker_errors_come_back_with_the_workers_traceback():
     finally:
         pool.close()
     assert not any(p.is_alive() for p in pool.processes)
+
+
+@pytest.mark.slow
+def test_procgen_trains_and_resumes_bit_identically_in_a_worker(checkpoint, tmp_path):
+    pytest.importorskip("procgen", reason="needs the procgen extra")
+    settings = dict(env_ids=["gea/Procgen-coinrun-v0"], render_size=None, updates=2)  # its native 64x64 frames
+    full = train(rl_config(checkpoint, tmp_path / "full", **settings), log=lambda *a: None)
+
+    class Interrupt(Exception):
+        pass
+
+    def cut_at_update_2(line: str) -> None:
+        if line.startswith("update=2"):
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        train(rl_config(checkpoint, tmp_path / "cut", **settings), log=cut_at_update_2)
+    saved = torch.load(tmp_path / "cut" / "train_state" / "state.pt", weights_only=False)
+    assert saved["update"] == 1 and any(len(r["actions"]) for r in saved["envs"])  # resumed mid-episode
+    resumed = train(rl_config(checkpoint, tmp_path / "cut", env_workers=1, **settings), log=lambda *a: None)
+    for x, y in zip(GEAModel.load(full).backbone.state_dict().values(),
+                    GEAModel.load(resumed).backbone.state_dict().values(), strict=True):
+        assert torch.equal(x, y)
