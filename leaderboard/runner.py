@@ -298,9 +298,17 @@ class LocalExecutor:
                     worker = pool[index] = self._start(config)
                 running = {c[0].env_id for w in pool if w is not worker for c in w.chunks}
                 chunk = take_chunk(queue, worker.last_env_id, running)
+                try:
+                    worker.conn.send(chunk)
+                except (BrokenPipeError, OSError):
+                    # It died since it was last seen alive (a chunk ahead goes to a worker that
+                    # may be dying in its current one): the chunk never reached it.
+                    queue.appendleft(chunk)
+                    if not worker.chunks:  # nothing running to report its death: replace it
+                        pool[index] = self._start(config)  # (it gets work on the next call)
+                    continue  # else its death is seen by run()'s wait(), and handled there
                 worker.chunks.append(chunk)
                 worker.last_env_id = chunk[0].env_id
-                worker.conn.send(chunk)
 
     def run(self, queue: deque[list[EpisodeItem]], config: RunConfig, on_event: OnEvent) -> None:
         pool = [self._start(config) for _ in range(min(self.workers, len(queue)))]
@@ -308,6 +316,8 @@ class LocalExecutor:
             while queue or any(w.chunks for w in pool):
                 self._assign(pool, queue, config)
                 busy = [w for w in pool if w.chunks]
+                if not busy:  # every send failed and the workers were replaced: assign again
+                    continue
                 ready = wait([w.conn for w in busy] + [w.process.sentinel for w in busy])
                 for worker in busy:
                     if worker.conn in ready or worker.process.sentinel in ready:

@@ -83,7 +83,8 @@ def test_under_noop_the_episodes_are_scored_and_the_invalid_actions_counted(fixt
     assert agents[2].startswith(f"| {AGENT} | not stated | Fixture | 2 / 4 | 100.0") and agents[2].endswith("| 12 |")
     assert "invalid-action mode noop" in markdown
     page = (out / "index.html").read_text()
-    assert "<th>Invalid actions</th>" in page and "<td>12</td>" in page and "100.0 (10 invalid)" in page
+    assert "<th>Invalid actions</th>" in page and "<td class='num'>12</td>" in page  # the Agents table
+    assert "100.0 (10 invalid)" in page and "<td>noop</td>" in page  # per-task table; the header's mode
 
 
 def test_the_invalid_action_mode_is_part_of_the_resume_identity(fixture_benchmarks, tmp_path, capsys):
