@@ -26,7 +26,13 @@ if [[ $STAGE == all || $STAGE == diagnose ]]; then
   $BIN/python benchmarks/gea_grounding.py --synthetic --backbone tiny --updates 400
 fi
 
-COMMON=(--backbone tiny --image-size 64 --batch-size 16 --log-every 250 --save-every 500)
+if [[ $STAGE == all || $STAGE == probes ]]; then  # ~20 min: the real-frame probes of docs/gea.md, session 5
+  $BIN/python benchmarks/gea_grounding.py --babyai heading,side --backbone tiny --modes standardize,batch \
+    --vision-stem conv --updates 1000 --batch-size 16 --cnn
+fi
+
+# The runs up to session 4 used "standardize" (then the default); the batch stage overrides it.
+COMMON=(--backbone tiny --image-size 64 --batch-size 16 --log-every 250 --save-every 500 --visual-tokens standardize)
 if [[ $STAGE == all || $STAGE == train ]]; then
   # All 17 levels, 64 px frames (2 x 2 tiles per visual token) and 128 px (one tile per token).
   $BIN/gea-sft --data runs/data/babyai-train-128 --val-data runs/data/babyai-heldout-128 "${COMMON[@]}" \
@@ -51,6 +57,12 @@ if [[ $STAGE == all || $STAGE == train ]]; then
     --out runs/gea/c1-babyai-conv-lr1e-3
 fi
 
+if [[ $STAGE == all || $STAGE == batch ]]; then  # session 5: visual tokens "batch" (stopped at step 21,250, 62 min)
+  $BIN/gea-sft --data runs/data/babyai-train-128 --val-data runs/data/babyai-heldout-128 "${COMMON[@]}" \
+    --vision-stem conv --visual-tokens batch --context 1 --steps 24000 --lr 1e-3 --warmup-fraction 0.01 \
+    --val-every 1000 --val-samples 256 --out runs/gea/bn-babyai
+fi
+
 if [[ $STAGE == long ]]; then
   $BIN/gea-sft --data runs/data/babyai-train-128 --val-data runs/data/babyai-heldout-128 "${COMMON[@]}" \
     --vision-stem conv --steps 40000 --lr 2e-3 --warmup-fraction 0.01 --val-every 500 --val-samples 256 \
@@ -58,7 +70,7 @@ if [[ $STAGE == long ]]; then
 fi
 
 if [[ $STAGE == all || $STAGE == eval ]]; then
-  for run in p1-tiny-std-babyai400 long-babyai-conv c1-babyai-conv c1-babyai-conv-lr1e-3; do
+  for run in p1-tiny-std-babyai400 long-babyai-conv c1-babyai-conv c1-babyai-conv-lr1e-3 bn-babyai; do
     [[ -f runs/gea/$run/gea.json ]] || continue
     $BIN/python benchmarks/gea_grounding.py --checkpoint runs/gea/$run --data runs/data/babyai-heldout-128 --samples 200
     $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks babyai --tasks $SIX --episodes 20 --split test \
