@@ -246,11 +246,14 @@ def test_expert_replay_reproduces_the_plan_on_every_task(make_env, run_expert, t
         while not done:
             obs, _, terminated, truncated, info = env.step(expert.act(obs))
             steps, done = steps + 1, terminated or truncated
-        # The replay on the rendering env ends exactly as the plan did on the state-only copy
-        # (tracking: while no action was clipped, the drive targets are the planned ones).
+        # The replay on the rendering env ends exactly as the plan did on the state-only copy.
+        # Tracking, while no action was clipped, sets the planned drive targets up to float
+        # rounding (q + 0.1 * (q* - q) / 0.1): the same outcome, but the step may differ by 1-2
+        # (2 of 20 PushCube seeds in scripts/maniskill_tracking_check.py).
         planned = expert.plan_success_step
         if control_mode == "pd_joint_pos" or expert.clipped_steps == 0:
             assert info["success"] == (planned is not None and planned <= 200), f"{task} seed {seed}"
+        if control_mode == "pd_joint_pos":
             assert not info["success"] or steps == planned, f"{task} seed {seed}"
         successes += info["success"]
     rate = successes / episodes
