@@ -1,7 +1,7 @@
 """The report page (``index.html``, leaderboard.html_report) of a ``compare`` of three agents: an
 expert, a random agent and a weak agent whose invalid actions are counted under ``--invalid-action
 noop``. The fast tests build the three run directories from hand-written records and read the
-page's DOM with the standard library's HTML parser; the slow one runs the three agents on BabyAI
+page's DOM with the standard library's HTML parser; the last one (~10 s idle) runs the three agents on BabyAI
 and renders the page in headless Chromium (DOM after its scripts ran, and a screenshot)."""
 
 from __future__ import annotations
@@ -221,7 +221,6 @@ def chromium(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=180)
 
 
-@pytest.mark.slow
 def test_compare_report_of_three_agents_renders_in_chromium(tmp_path):
     env_args = ["--benchmarks", "babyai", "--tasks", "GoToRedBall,GoToObj", "--episodes", "2", "--seed", "1",
                 "--video-episodes", "2", "--no-progress"]

@@ -68,7 +68,6 @@ def same_records(a: list[dict], b: list[dict]) -> bool:
     return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
 
 
-@pytest.mark.slow
 def test_home_pick_and_langr_train_and_resume_mid_episode_bit_identically(home, tmp_path):
     init, data = home
     full = train(home_config(init, tmp_path / "full", data), log=lambda *a: None)
