@@ -47,7 +47,7 @@ def plugin_env(tmp_path_factory) -> tuple[dict[str, str], Path]:
     return {**env, "PYTHONPATH": str(site)}, work
 
 
-@pytest.mark.slow  # pip build + install, then a CLI run spawning two workers: ~30-60 s on 2 busy cores
+# pip build + install, then a CLI run spawning two workers: ~4 s on the idle box (30-60 s on 2 busy cores)
 def test_a_plugin_domain_is_listed_and_runs_with_two_workers(plugin_env):
     env, work = plugin_env
     listed = _run([SCRIPT, "ls", "corridor"], work, env)
