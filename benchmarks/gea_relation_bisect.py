@@ -17,9 +17,11 @@ held-out accuracy on 200 frames (majority 0.49):
     python benchmarks/gea_relation_bisect.py --setup qwen --prompt 80          # 0.855 at 800 updates (~1 min)
     python benchmarks/gea_relation_bisect.py --setup qwen --prompt 80 --visual # 0.855 at 800
     python benchmarks/gea_relation_bisect.py --setup gea --zero-visual --short --updates 600  # 0.41-0.51
+    python benchmarks/gea_relation_bisect.py --setup gea --zero-visual --short --updates 600 --unit-pixels  # 0.775
 
-so the Qwen2 LM and a long prompt are not the cause; what differs is still open (LLaVA-OV's
-weight init of the LM, the [-1, 1] pixels, the small BPE vocabulary and its answer ids).
+so the Qwen2 LM and a long prompt are not the cause: the pixel range is. In [-1, 1] (SigLIP's
+normalisation, GEA's default) the black background is a large constant input to every conv
+window, and the frame-specific part of the CNN's output is a sliver of it (0.2% across frames).
 """
 
 from __future__ import annotations
@@ -83,7 +85,8 @@ def gea_setup(args: argparse.Namespace, frames: list, labels: torch.Tensor):
         pixels, ids = batch["pixel_values_videos"], batch["input_ids"]
         video = type(core).get_video_features(core, pixels).pooler_output  # (N, 16 + newline, d)
         head = torch.zeros_like(video[:, :-1]) if args.zero_visual else video[:, :-1]
-        video = torch.cat([head, cnn(pixels[:, 0])[:, None]], 1)
+        frame = (pixels[:, 0] + 1) / 2 if args.unit_pixels else pixels[:, 0]  # SigLIP's [-1, 1] or [0, 1]
+        video = torch.cat([head, cnn(frame)[:, None]], 1)
         embeds = core.get_input_embeddings()(ids)
         mask = (ids == model.video_id)[..., None].expand_as(embeds)
         embeds = embeds.masked_scatter(mask, video.reshape(-1, video.shape[-1]))
@@ -104,6 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--visual", action="store_true", help="qwen: 16 random unit-variance tokens before it")
     parser.add_argument("--zero-visual", action="store_true", help="gea: zero the 16 pooled visual tokens")
     parser.add_argument("--short", action="store_true", help="gea: only the last 20 positions reach the LM")
+    parser.add_argument("--unit-pixels", action="store_true", help="gea: the CNN reads [0, 1] pixels, not [-1, 1]")
     parser.add_argument("--updates", type=int, default=800)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
