@@ -18,6 +18,7 @@ held-out accuracy on 200 frames (majority 0.49):
     python benchmarks/gea_relation_bisect.py --setup qwen --prompt 80 --visual # 0.855 at 800
     python benchmarks/gea_relation_bisect.py --setup gea --zero-visual --short --updates 600  # 0.41-0.51
     python benchmarks/gea_relation_bisect.py --setup gea --zero-visual --short --updates 600 --unit-pixels  # 0.775
+    python benchmarks/gea_relation_bisect.py --setup gea --updates 600 --unit-pixels  # 0.730, full prompt + tokens
 
 so the Qwen2 LM and a long prompt are not the cause: the pixel range is. In [-1, 1] (SigLIP's
 normalisation, GEA's default) the black background is a large constant input to every conv
