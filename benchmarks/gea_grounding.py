@@ -37,9 +37,11 @@ from gea_agent.mllm.diagnostics import (
     babyai_probe_frames,
     last_hidden_state,
     linear_probe,
+    reference_cnn,
     synthetic_frame,
     synthetic_probe,
     teacher_forced,
+    unit_pixels,
     visual_token_stats,
     visual_tokens,
 )
@@ -66,16 +68,11 @@ def checkpoint_report(checkpoint: str, data: list[str], samples: int) -> None:
 def cnn_reference(task: str, updates: int, batch_size: int, lr: float, train_frames: int = 2000,
                   held_out: int = 200, seed: int = 0) -> float:
     """Held-out accuracy of a small CNN (8x8/8 conv, 3x3 conv, flatten, MLP) on the same probe frames."""
-    from PIL import Image
-
     torch.manual_seed(seed)
     frames, labels = babyai_probe_frames(task, train_frames + held_out, seed)
-    x = torch.from_numpy(np.stack([np.asarray(Image.fromarray(f).resize((64, 64), Image.BILINEAR))
-                                   for f in frames])).permute(0, 3, 1, 2).float() / 255
+    x = unit_pixels(frames)
     y = torch.as_tensor(labels)
-    net = torch.nn.Sequential(torch.nn.Conv2d(3, 32, 8, 8), torch.nn.ReLU(), torch.nn.Conv2d(32, 64, 3, padding=1),
-                              torch.nn.ReLU(), torch.nn.Flatten(), torch.nn.Linear(64 * 8 * 8, 128), torch.nn.ReLU(),
-                              torch.nn.Linear(128, int(y.max()) + 1))
+    net = reference_cnn(int(y.max()) + 1)
     optimizer = torch.optim.Adam(net.parameters(), lr=lr)
     generator = torch.Generator().manual_seed(seed)
     for _ in range(updates):

@@ -32,25 +32,17 @@ import sys
 
 import numpy as np
 import torch
-from PIL import Image
 
-from gea_agent.mllm.diagnostics import babyai_probe_frames, babyai_probe_spec
-
-
-def small_cnn(out_dim: int = 128) -> torch.nn.Module:
-    return torch.nn.Sequential(torch.nn.Conv2d(3, 32, 8, 8), torch.nn.ReLU(), torch.nn.Conv2d(32, 64, 3, padding=1),
-                               torch.nn.ReLU(), torch.nn.Flatten(), torch.nn.Linear(64 * 8 * 8, 128),
-                               torch.nn.ReLU(), torch.nn.Linear(128, out_dim))
+from gea_agent.mllm.diagnostics import babyai_probe_frames, babyai_probe_spec, reference_cnn, unit_pixels
 
 
 def qwen_setup(args: argparse.Namespace, frames: list, labels: torch.Tensor):
     from transformers import Qwen2Config, Qwen2ForCausalLM
 
-    x = torch.from_numpy(np.stack([np.asarray(Image.fromarray(f).resize((64, 64), Image.BILINEAR))
-                                   for f in frames])).permute(0, 3, 1, 2).float() / 255
+    x = unit_pixels(frames)
     lm = Qwen2ForCausalLM(Qwen2Config(vocab_size=2048, hidden_size=128, intermediate_size=256, num_hidden_layers=2,
                                       num_attention_heads=4, num_key_value_heads=2, tie_word_embeddings=True))
-    cnn = small_cnn()
+    cnn = reference_cnn(128)
     answers = torch.tensor([100, 101, 102])
     prompt = torch.randint(200, 2048, (args.prompt,))
 
@@ -73,7 +65,7 @@ def gea_setup(args: argparse.Namespace, frames: list, labels: torch.Tensor):
     text = train_bpe_tokenizer([prompt_text(spec, "which way"), *spec.text_actions], 300)
     model = GEAModel.build(GEAModel.build_config("tiny", vision_stem="conv", context=1, visual_tokens="batch"),
                            text, seed=0)
-    cnn = small_cnn(model.backbone.config.text_config.hidden_size)
+    cnn = reference_cnn(model.backbone.config.text_config.hidden_size)
     core = model.backbone.model
     answers = torch.tensor([model.prompts.text_action_ids(a)[0] for a in spec.text_actions])
     empty = np.zeros((1, 1, 1, 3), np.uint8)

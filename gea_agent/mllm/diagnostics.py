@@ -207,6 +207,21 @@ def babyai_probe(task: str = "heading", backbone: str = "tiny", visual_tokens_mo
     return float(np.mean([a == spec.text_actions[labels[k]] for a, k in zip(actions, test, strict=True)]))
 
 
+def reference_cnn(outputs: int) -> torch.nn.Module:
+    """The small CNN the probes are compared with: 8x8/8 conv, 3x3 conv, flatten, MLP, on 64-px frames."""
+    return torch.nn.Sequential(torch.nn.Conv2d(3, 32, 8, 8), torch.nn.ReLU(), torch.nn.Conv2d(32, 64, 3, padding=1),
+                               torch.nn.ReLU(), torch.nn.Flatten(), torch.nn.Linear(64 * 8 * 8, 128),
+                               torch.nn.ReLU(), torch.nn.Linear(128, outputs))
+
+
+def unit_pixels(frames: Sequence[np.ndarray], size: int = 64) -> torch.Tensor:
+    """uint8 frames -> ``(N, 3, size, size)`` floats in [0, 1], resized as the envs resize."""
+    from PIL import Image
+
+    resized = [np.asarray(Image.fromarray(f).resize((size, size), Image.BILINEAR)) for f in frames]
+    return torch.from_numpy(np.stack(resized)).permute(0, 3, 1, 2).float() / 255
+
+
 # -- teacher-forced accuracy on held-out spans ---------------------------------------------------------------
 @dataclass
 class TeacherForced:

@@ -101,14 +101,14 @@ class VisualTokenNorm(nn.Module):
 
     def forward(self, tokens: torch.Tensor) -> torch.Tensor:
         use_batch = (self.training and torch.is_grad_enabled()) or self.calibrating
-        flat = tokens.reshape(-1, tokens.shape[-1])
-        momentum = 0.0
-        if use_batch:
-            self.norm.num_batches_tracked += 1
-            # momentum None: a cumulative average (nn.BatchNorm's convention), used by recalibration
-            momentum = self.norm.momentum or 1.0 / float(self.norm.num_batches_tracked)
-        out = nn.functional.batch_norm(flat, self.norm.running_mean, self.norm.running_var,
-                                       training=use_batch, momentum=momentum, eps=self.norm.eps)
+        # nn.BatchNorm1d does the statistics (momentum None: its cumulative average, for recalibration);
+        # only which statistics to use is decided here, not by the module's own train/eval flag.
+        was_training = self.norm.training
+        self.norm.train(use_batch)
+        try:
+            out = self.norm(tokens.reshape(-1, tokens.shape[-1]))
+        finally:
+            self.norm.train(was_training)
         return out.reshape(tokens.shape)
 
 
