@@ -24,7 +24,7 @@ import string
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal, Protocol, SupportsFloat
+from typing import Any, Literal, Protocol, SupportsFloat, TypedDict
 
 import gymnasium as gym
 import numpy as np
@@ -241,11 +241,29 @@ def as_splits(splits: SplitsArg) -> dict[str, SeedRange]:
     return {name: r if isinstance(r, SeedRange) else SeedRange(*r) for name, r in splits.items()}
 
 
+class EnvOptions(TypedDict, total=False):
+    """The keyword arguments every domain env takes and hands on to :class:`GEAEnv` unchanged.
+
+    A domain's constructor declares only what is its own and collects these, so the signature
+    (and what registration and ``gym.make(id, split=..., render_size=...)`` may pass) lives here::
+
+        def __init__(self, task: str, *, benchmark: str = "mydomain", **options: Unpack[EnvOptions]):
+            super().__init__(my_spec(task, benchmark), **options)
+    """
+
+    split: str
+    splits: SplitsArg | None
+    render_size: int | Sequence[int] | None
+    render_mode: str | None
+    invalid_action: InvalidActionMode
+
+
 class GEAEnv(gym.Env[dict[str, Any], Action], ABC):
     """Base class of every domain env: common observation, action validation, splits, success.
 
     Args:
-        spec: the embodiment spec of this benchmark task.
+        spec: the embodiment spec of this benchmark task (the domain builds it from its ``task``
+            and ``benchmark``, the two registration kwargs that are not :class:`EnvOptions`).
         split: the split name (``"train"``, ``"test"``, ...), a key of ``splits``.
         splits: the seed ranges of every split (``SeedRange`` or ``[start, stop]``). Gymnasium
             registration passes the benchmark's from its benchmarks file (``gym.make`` needs
@@ -264,7 +282,7 @@ class GEAEnv(gym.Env[dict[str, Any], Action], ABC):
         self,
         spec: EmbodimentSpec,
         *,
-        split: str,
+        split: str = "train",
         splits: SplitsArg | None = None,
         render_size: int | Sequence[int] | None = None,
         render_mode: str | None = None,

@@ -10,13 +10,12 @@ from __future__ import annotations
 import contextlib
 import io
 import math
-from collections.abc import Sequence
-from typing import Any
+from typing import Any, Unpack
 
 import numpy as np
 
 from gea_envs._deps import require
-from gea_envs.core import EmbodimentSpec, GEAEnv, InvalidActionMode, SimStep, SplitsArg, resize_rgb
+from gea_envs.core import EmbodimentSpec, EnvOptions, GEAEnv, SimStep, resize_rgb
 
 gym = require("gymnasium", "babyai", "BabyAI")
 require("minigrid", "babyai", "BabyAI")
@@ -50,24 +49,8 @@ class BabyAIEnv(GEAEnv):
         render_size: observation size; the grid is drawn at a tile size that covers it, then resized.
     """
 
-    def __init__(
-        self,
-        task: str,
-        split: str = "train",
-        render_size: int | Sequence[int] | None = None,
-        splits: SplitsArg | None = None,
-        render_mode: str | None = None,
-        invalid_action: InvalidActionMode = "raise",
-        benchmark: str = "babyai",
-    ):
-        super().__init__(
-            babyai_spec(task, benchmark),
-            split=split,
-            splits=splits,
-            render_size=render_size,
-            render_mode=render_mode,
-            invalid_action=invalid_action,
-        )
+    def __init__(self, task: str, *, benchmark: str = "babyai", **options: Unpack[EnvOptions]):
+        super().__init__(babyai_spec(task, benchmark), **options)
         self.level = gym.make(f"BabyAI-{task}-v0").unwrapped
         self.last_action: int | None = None
 
