@@ -16,19 +16,17 @@ the return reaching the human reference score. No scripted expert (see ``make_ex
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+from typing import Any, Unpack
 
 import numpy as np
 
 from gea_envs._deps import require
 from gea_envs.core import (
     EmbodimentSpec,
+    EnvOptions,
     ExpertUnavailableError,
     GEAEnv,
-    InvalidActionMode,
     SimStep,
-    SplitsArg,
     resize_rgb,
 )
 
@@ -153,13 +151,10 @@ class AtariEnv(GEAEnv):
     def __init__(
         self,
         task: str,
-        split: str = "train",
-        render_size: int | Sequence[int] | None = None,
-        splits: SplitsArg | None = None,
-        render_mode: str | None = None,
-        invalid_action: InvalidActionMode = "raise",
+        *,
         benchmark: str = "atari",
         success_return: float | None = None,
+        **options: Unpack[EnvOptions],
     ):
         if task not in GAMES:
             raise ValueError(f"unknown Atari game {task!r}; known: {sorted(GAMES)}")
@@ -167,14 +162,7 @@ class AtariEnv(GEAEnv):
         self.ale = self.sim.ale
         self.action_set = list(self.sim._action_set)
         text_actions = tuple(action_text(m) for m in self.sim.get_action_meanings())
-        super().__init__(
-            atari_spec(task, text_actions, benchmark),
-            split=split,
-            splits=splits,
-            render_size=render_size,
-            render_mode=render_mode,
-            invalid_action=invalid_action,
-        )
+        super().__init__(atari_spec(task, text_actions, benchmark), **options)
         self.human_score = success_return  # the human reference return (registration passes it)
         self.episode_return = 0.0
         h, w = self.ale.getScreenDims()

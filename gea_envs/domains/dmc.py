@@ -11,19 +11,17 @@ which draws the initial state (and the target, for reacher). Success is the epis
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
-from typing import Any
+from typing import Any, Unpack
 
 import numpy as np
 
 from gea_envs._deps import require
 from gea_envs.core import (
     EmbodimentSpec,
+    EnvOptions,
     ExpertUnavailableError,
     GEAEnv,
-    InvalidActionMode,
     SimStep,
-    SplitsArg,
 )
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -112,30 +110,14 @@ class DMCEnv(GEAEnv):
         render_size: camera image size (rendered natively, no resize).
     """
 
-    def __init__(
-        self,
-        task: str,
-        split: str = "train",
-        render_size: int | Sequence[int] | None = None,
-        splits: SplitsArg | None = None,
-        render_mode: str | None = None,
-        invalid_action: InvalidActionMode = "raise",
-        benchmark: str = "dmc",
-    ):
+    def __init__(self, task: str, *, benchmark: str = "dmc", **options: Unpack[EnvOptions]):
         if task not in TASKS:
             raise ValueError(f"unknown dm-control task {task!r}; known: {sorted(TASKS)}")
         self.sim = load_dmc_sim(task, 0)
         spec = self.sim.action_spec()
         if not (np.all(spec.minimum == -1.0) and np.all(spec.maximum == 1.0)):
             raise ValueError(f"{task}: expected actions in [-1, 1], got [{spec.minimum}, {spec.maximum}]")
-        super().__init__(
-            dmc_spec(task, int(spec.shape[0]), benchmark),
-            split=split,
-            splits=splits,
-            render_size=render_size,
-            render_mode=render_mode,
-            invalid_action=invalid_action,
-        )
+        super().__init__(dmc_spec(task, int(spec.shape[0]), benchmark), **options)
         self.success_return = SUCCESS_RETURNS[task]
         self.episode_return = 0.0
 

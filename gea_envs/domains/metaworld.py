@@ -13,13 +13,12 @@ import atexit
 import os
 import warnings
 import weakref
-from collections.abc import Sequence
-from typing import Any
+from typing import Any, Unpack
 
 import numpy as np
 
 from gea_envs._deps import require
-from gea_envs.core import EmbodimentSpec, GEAEnv, InvalidActionMode, SimStep, SplitsArg, resize_rgb
+from gea_envs.core import EmbodimentSpec, EnvOptions, GEAEnv, SimStep, resize_rgb
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 require("metaworld", "metaworld", "Meta-World")
@@ -100,24 +99,8 @@ class MetaWorldEnv(GEAEnv):
         render_size: camera image size (rendered natively, no resize).
     """
 
-    def __init__(
-        self,
-        task: str,
-        split: str = "train",
-        render_size: int | Sequence[int] | None = None,
-        splits: SplitsArg | None = None,
-        render_mode: str | None = None,
-        invalid_action: InvalidActionMode = "raise",
-        benchmark: str = "metaworld",
-    ):
-        super().__init__(
-            metaworld_spec(task, benchmark),
-            split=split,
-            splits=splits,
-            render_size=render_size,
-            render_mode=render_mode,
-            invalid_action=invalid_action,
-        )
+    def __init__(self, task: str, *, benchmark: str = "metaworld", **options: Unpack[EnvOptions]):
+        super().__init__(metaworld_spec(task, benchmark), **options)
         if task not in INSTRUCTIONS:
             raise ValueError(f"Meta-World task {task!r} has no instruction; known: {sorted(INSTRUCTIONS)}")
         height, width = self.render_size

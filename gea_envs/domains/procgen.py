@@ -15,19 +15,17 @@ import contextlib
 import io
 import os
 import warnings
-from collections.abc import Sequence
-from typing import Any
+from typing import Any, Unpack
 
 import numpy as np
 
 from gea_envs._deps import require
 from gea_envs.core import (
     EmbodimentSpec,
+    EnvOptions,
     ExpertUnavailableError,
     GEAEnv,
-    InvalidActionMode,
     SimStep,
-    SplitsArg,
     resize_rgb,
 )
 
@@ -126,24 +124,8 @@ class ProcgenEnv(GEAEnv):
             (from the 64x64 frame when smaller, from Procgen's 512x512 render when larger).
     """
 
-    def __init__(
-        self,
-        task: str,
-        split: str = "train",
-        render_size: int | Sequence[int] | None = None,
-        splits: SplitsArg | None = None,
-        render_mode: str | None = None,
-        invalid_action: InvalidActionMode = "raise",
-        benchmark: str = "procgen",
-    ):
-        super().__init__(
-            procgen_spec(task, benchmark),
-            split=split,
-            splits=splits,
-            render_size=render_size,
-            render_mode=render_mode,
-            invalid_action=invalid_action,
-        )
+    def __init__(self, task: str, *, benchmark: str = "procgen", **options: Unpack[EnvOptions]):
+        super().__init__(procgen_spec(task, benchmark), **options)
         if task not in GAMES:
             raise ValueError(f"unknown Procgen game {task!r}; known: {sorted(GAMES)}")
         self.game = task
