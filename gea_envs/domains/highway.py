@@ -23,18 +23,16 @@ from __future__ import annotations
 import copy
 import os
 import tempfile
-from collections.abc import Sequence
-from typing import Any
+from typing import Any, Unpack
 
 import numpy as np
 
 from gea_envs._deps import require
 from gea_envs.core import (
     EmbodimentSpec,
+    EnvOptions,
     GEAEnv,
-    InvalidActionMode,
     SimStep,
-    SplitsArg,
     as_render_size,
     missing_config_error,
     resize_rgb,
@@ -185,33 +183,16 @@ class HighwayEnv(GEAEnv):
         render_size: frame size; the simulator draws it natively with a per-task zoom.
     """
 
-    def __init__(
-        self,
-        task: str,
-        split: str = "train",
-        render_size: int | Sequence[int] | None = None,
-        splits: SplitsArg | None = None,
-        render_mode: str | None = None,
-        invalid_action: InvalidActionMode = "raise",
-        benchmark: str = "highway",
-    ):
+    def __init__(self, task: str, *, benchmark: str = "highway", **options: Unpack[EnvOptions]):
         if task not in TASKS:
             raise ValueError(f"unknown highway-env task {task!r}; known: {sorted(TASKS)}")
         # The sim is built (at the frame size) before GEAEnv.__init__, to read its action type.
+        render_size = options.get("render_size")
         if render_size is None:
             raise missing_config_error(type(self))
-        size = render_size
-        height, width = as_render_size(size)
-        self.sim = make_highway_sim(task, height, width)
+        self.sim = make_highway_sim(task, *as_render_size(render_size))
         self.sim.reset(seed=0)  # builds the action type (and so the spec) before the first episode
-        super().__init__(
-            highway_spec(task, self.sim, benchmark),
-            split=split,
-            splits=splits,
-            render_size=size,
-            render_mode=render_mode,
-            invalid_action=invalid_action,
-        )
+        super().__init__(highway_spec(task, self.sim, benchmark), **options)
         self.task = task
         self.distance = 0.0
         self._meta_actions: tuple[str, ...] = ()

@@ -29,13 +29,12 @@ generalisation).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Unpack
 
 import numpy as np
 
-from gea_envs.core import EmbodimentSpec, GEAEnv, InvalidActionMode, SimStep
+from gea_envs.core import EmbodimentSpec, EnvOptions, GEAEnv, SimStep
 from gea_envs.domains.home.catalog import OBJECTS, RECEPTACLES
 from gea_envs.domains.home.house import HouseLayout, Rect, generate_house
 from gea_envs.domains.home.sim import HomeSim, bearing, heading_to, sample_slots
@@ -122,15 +121,7 @@ class HomeEnv(GEAEnv):
     """
 
     def __init__(
-        self,
-        task: str,
-        split: str = "train",
-        render_size: int | Sequence[int] | None = None,
-        splits: Mapping[str, Any] | None = None,
-        render_mode: str | None = None,
-        invalid_action: InvalidActionMode = "raise",
-        benchmark: str = "home_pick",
-        rewards: Rewards | None = None,
+        self, task: str, *, benchmark: str = "home_pick", rewards: Rewards | None = None, **options: Unpack[EnvOptions]
     ):
         if benchmark not in BENCHMARK_KINDS:
             raise ValueError(f"HomeEnv serves {sorted(BENCHMARK_KINDS)}, not {benchmark!r}")
@@ -138,8 +129,7 @@ class HomeEnv(GEAEnv):
         known = PICK_TASKS if self.kind == "pick" else RECEPTACLE_TASKS
         if task not in known:
             raise ValueError(f"unknown {benchmark} task {task!r}; known: {sorted(known)}")
-        super().__init__(home_spec(benchmark, task), split=split, splits=splits, render_size=render_size,
-                         render_mode=render_mode, invalid_action=invalid_action)
+        super().__init__(home_spec(benchmark, task), **options)
         self.target = known[task]  # object or receptacle name
         self.rewards = rewards or Rewards()
         self.sim = HomeSim(self.render_size)

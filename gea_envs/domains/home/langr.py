@@ -30,13 +30,12 @@ datasets use test houses only, and exist only on ``split="test"``.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Unpack
 
 import numpy as np
 
-from gea_envs.core import EmbodimentSpec, GEAEnv, InvalidActionMode, SeedRange, SimStep
+from gea_envs.core import EmbodimentSpec, EnvOptions, GEAEnv, SeedRange, SimStep
 from gea_envs.domains.home import langr_data as data
 from gea_envs.domains.home.catalog import OBJECTS, RECEPTACLES
 from gea_envs.domains.home.env import ACT_DIST
@@ -135,21 +134,12 @@ class LangREnv(GEAEnv):
     """
 
     def __init__(
-        self,
-        task: str,
-        split: str = "train",
-        render_size: int | Sequence[int] | None = None,
-        splits: Mapping[str, Any] | None = None,
-        render_mode: str | None = None,
-        invalid_action: InvalidActionMode = "raise",
-        benchmark: str = "langr",
-        rewards: LangRRewards | None = None,
+        self, task: str, *, benchmark: str = "langr", rewards: LangRRewards | None = None, **options: Unpack[EnvOptions]
     ):
         if task not in data.DATASETS:
             raise ValueError(f"unknown LangR dataset {task!r}; known: {list(data.DATASETS)}")
-        super().__init__(langr_spec(task, benchmark), split=split, splits=splits, render_size=render_size,
-                         render_mode=render_mode, invalid_action=invalid_action)
-        if task != "train" and split != "test":
+        super().__init__(langr_spec(task, benchmark), **options)
+        if task != "train" and self.split != "test":
             raise ValueError(f"LangR dataset {task!r} is held out for evaluation: only split 'test' "
                              f"(unseen houses); train on LangR-train")
         if "train" not in self.splits or "test" not in self.splits:

@@ -5,17 +5,16 @@ from __future__ import annotations
 import time
 import unicodedata
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Unpack
 
 import numpy as np
 
 from gea_envs.core import (
     INSTRUCTION_MAX_LENGTH,
     EmbodimentSpec,
+    EnvOptions,
     GEAEnv,
-    InvalidActionMode,
     SimStep,
-    SplitsArg,
     resize_rgb,
 )
 from gea_envs.domains.miniwob.browser import MINIWOB_KEYS, WAIT_SECONDS, Browser, Element, parse_dom
@@ -73,23 +72,13 @@ class MiniWoBEnv(GEAEnv):
     def __init__(
         self,
         task: str,
-        split: str = "train",
-        render_size: int | Sequence[int] | None = None,
-        splits: SplitsArg | None = None,
-        render_mode: str | None = None,
-        invalid_action: InvalidActionMode = "raise",
+        *,
         benchmark: str = "miniwob",
         grid: int | Sequence[int] = DEFAULT_GRID,
+        **options: Unpack[EnvOptions],
     ):
         self.grammar = UIActionGrammar(grid=as_grid(grid))
-        super().__init__(
-            miniwob_spec(task, self.grammar, benchmark),
-            split=split,
-            splits=splits,
-            render_size=render_size,
-            render_mode=render_mode,
-            invalid_action=invalid_action,
-        )
+        super().__init__(miniwob_spec(task, self.grammar, benchmark), **options)
         # A grammar, not a finite vocabulary: GEAEnv validates with its parse(), and the parsed
         # UIAction reaches _step_sim.
         self.action_space = UIActionSpace(self.grammar)

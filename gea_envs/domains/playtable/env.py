@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+from typing import Any, Unpack
 
 import numpy as np
 
-from gea_envs.core import EmbodimentSpec, GEAEnv, InvalidActionMode, SeedRange, SimStep, SplitsArg
+from gea_envs.core import EmbodimentSpec, EnvOptions, GEAEnv, SeedRange, SimStep
 from gea_envs.domains.playtable import scene as sc
 from gea_envs.domains.playtable.expert import PlayTableExpert
 from gea_envs.domains.playtable.scene import BLOCKS, VARIANTS, PlayTableSim, SceneState, Variant
@@ -54,24 +53,9 @@ class PlayTableEnv(GEAEnv):
     """
 
     def __init__(
-        self,
-        task: str,
-        split: str = "train",
-        render_size: int | Sequence[int] | None = None,
-        splits: SplitsArg | None = None,
-        render_mode: str | None = None,
-        invalid_action: InvalidActionMode = "raise",
-        benchmark: str = "playtable",
-        renderer: str = "tiny",
+        self, task: str, *, benchmark: str = "playtable", renderer: str = "tiny", **options: Unpack[EnvOptions]
     ):
-        super().__init__(
-            playtable_spec(task, benchmark),
-            split=split,
-            splits=splits,
-            render_size=render_size,
-            render_mode=render_mode,
-            invalid_action=invalid_action,
-        )
+        super().__init__(playtable_spec(task, benchmark), **options)
         if task not in TASKS:
             raise ValueError(f"PlayTable task {task!r} is not defined; known: {sorted(TASKS)}")
         # The variant and the phrasings follow the seed: a test-split seed is scene D, unseen words.
