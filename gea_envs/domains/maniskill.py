@@ -29,15 +29,15 @@ replay reproduces the planned episode (and its success) exactly.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Unpack
 
 import gymnasium as gym
 import numpy as np
 
 from gea_envs._deps import require
-from gea_envs.core import EmbodimentSpec, GEAEnv, InvalidActionMode, SimStep, SplitsArg
+from gea_envs.core import EmbodimentSpec, EnvOptions, GEAEnv, SimStep
 
 require("mani_skill", "maniskill", "ManiSkill")
 import mani_skill.envs  # noqa: E402,F401  (registers the ManiSkill task ids)
@@ -150,22 +150,12 @@ class ManiSkillEnv(GEAEnv):
     def __init__(
         self,
         task: str,
-        split: str = "train",
-        render_size: int | Sequence[int] | None = None,
-        splits: SplitsArg | None = None,
-        render_mode: str | None = None,
-        invalid_action: InvalidActionMode = "raise",
+        *,
         benchmark: str = "maniskill",
         control_mode: str = CONTROL_MODES[0],
+        **options: Unpack[EnvOptions],
     ):
-        super().__init__(
-            maniskill_spec(task, benchmark, control_mode),
-            split=split,
-            splits=splits,
-            render_size=render_size,
-            render_mode=render_mode,
-            invalid_action=invalid_action,
-        )
+        super().__init__(maniskill_spec(task, benchmark, control_mode), **options)
         if task not in TASKS:
             raise ValueError(f"ManiSkill task {task!r} is not wired up; known: {sorted(TASKS)}")
         self.task = TASKS[task]
