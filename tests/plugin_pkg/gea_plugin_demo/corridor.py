@@ -2,26 +2,24 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Unpack
 
 import numpy as np
 
-from gea_envs.core import EmbodimentSpec, GEAEnv, SimStep
+from gea_envs.core import EmbodimentSpec, EnvOptions, GEAEnv, SimStep
 
 ACTIONS = ("left", "right")
 LENGTHS = {"short": 3, "long": 7}  # cells; the agent starts in the middle
 
 
 class CorridorEnv(GEAEnv):
-    def __init__(self, task: str, split: str = "train", render_size: Any = None, splits: Any = None,
-                 render_mode: str | None = None, invalid_action: str = "raise", benchmark: str = "corridor"):
+    def __init__(self, task: str, *, benchmark: str = "corridor", **options: Unpack[EnvOptions]):
         spec = EmbodimentSpec(
             benchmark=benchmark, task=task, domain="corridor", embodiment="a point", action_type="text",
             control="discrete", text_actions=ACTIONS, agent_description="a point in a corridor",
             actions_description="left, right: one cell", simulator="none", camera="top-down",
         )
-        super().__init__(spec, split=split, splits=splits, render_size=render_size,
-                         render_mode=render_mode, invalid_action=invalid_action)  # type: ignore[arg-type]
+        super().__init__(spec, **options)
         self.length = LENGTHS[task]
         self.goal = self.position = 0
 
