@@ -110,6 +110,34 @@ def test_an_env_class_built_directly_needs_the_configuration_registration_passes
         MetaWorldEnv("drawer-opne", splits={"train": [0, 10]}, render_size=16)
 
 
+def test_every_domain_hands_the_common_options_to_the_base_class():
+    """A domain's constructor declares its own arguments and collects EnvOptions (split, splits,
+    render_size, ...) in **options for GEAEnv, instead of repeating them (docs/adding-a-domain.md)."""
+    import importlib
+    import inspect
+    import typing
+
+    from gea_envs.core import EnvOptions
+
+    common = set(typing.get_type_hints(EnvOptions))
+    checked = []
+    benchmarks = gea_envs.registry.active_benchmarks().benchmarks.values()
+    for entry_point in sorted({bench.entry_point for bench in benchmarks}):
+        module_name, class_name = entry_point.split(":")
+        try:
+            env_class = getattr(importlib.import_module(module_name), class_name)
+        except ImportError:  # the domain's extra is not installed here
+            continue
+        parameters = list(inspect.signature(env_class.__init__).parameters.values())
+        assert [p.name for p in parameters[:2]] == ["self", "task"], entry_point
+        assert parameters[-1].kind is inspect.Parameter.VAR_KEYWORD, entry_point
+        # Its own arguments are keyword-only, so gym.make's kwargs and a positional split cannot mix them up.
+        assert all(p.kind is inspect.Parameter.KEYWORD_ONLY for p in parameters[2:-1]), entry_point
+        assert not common & {p.name for p in parameters}, entry_point
+        checked.append(entry_point)
+    assert "gea_envs.domains.babyai:BabyAIEnv" in checked
+
+
 def test_registration_carries_the_configuration_of_the_file():
     """Every value an env needs from the file travels in the registration's kwargs, as plain data."""
     spec = gym.spec("gea/Atari-Pong-v0")
