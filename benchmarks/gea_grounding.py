@@ -95,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--babyai", help="comma-separated BabyAI probes to train fresh models on (heading, side)")
     parser.add_argument("--cnn", action="store_true", help="with --babyai: also train the CNN reference")
     parser.add_argument("--vision-stem", choices=["patch", "conv"], help="stem of the fresh models (default: config's)")
+    parser.add_argument("--frame-summary", choices=["none", "cnn"],
+                        help="frame summary of the fresh models (default: config's; cnn: FrameSummary at the newline)")
     parser.add_argument("--backbone", default="tiny")
     parser.add_argument("--modes", default="none,center,standardize", help="visual-token modes to compare")
     parser.add_argument("--updates", type=int, default=500)
@@ -115,8 +117,9 @@ def main(argv: list[str] | None = None) -> int:
         for mode in args.modes.split(","):
             t0 = time.perf_counter()
             accuracy = babyai_probe(task, args.backbone, mode, args.updates, args.batch_size, args.lr,
-                                    vision_stem=args.vision_stem)
-            print(f"BabyAI {task!r} probe, {args.backbone} backbone ({args.vision_stem or 'default'} stem), visual "
+                                    vision_stem=args.vision_stem, frame_summary=args.frame_summary)
+            print(f"BabyAI {task!r} probe, {args.backbone} backbone ({args.vision_stem or 'default'} stem, frame "
+                  f"summary {args.frame_summary or 'default'}), visual "
                   f"tokens {mode!r}: held-out accuracy {accuracy:.3f} after {args.updates} updates of "
                   f"{args.batch_size} ({time.perf_counter() - t0:.0f} s)")
         if args.cnn:

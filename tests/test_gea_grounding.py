@@ -173,3 +173,61 @@ def test_unknown_vision_stem_is_refused() -> None:
     text = train_bpe_tokenizer([prompt_text(PROBE_SPEC, "turn")], 300)
     with pytest.raises(ValueError, match="vision_stem='cnn'; known"):
         GEAModel.build(GEAModel.build_config("test", vision_stem="cnn"), text)
+
+
+def _summary_model(seed: int = 0) -> GEAModel:
+    text = train_bpe_tokenizer([prompt_text(PROBE_SPEC, "turn"), *PROBE_SPEC.text_actions], 300)
+    config = GEAModel.build_config("test", vision_stem="conv", frame_summary="cnn", visual_tokens="batch")
+    return GEAModel.build(config, text, seed=seed)
+
+
+def _newline_tokens(model: GEAModel, batch: list[np.ndarray]) -> torch.Tensor:
+    with torch.no_grad():
+        return model.backbone.model.get_video_features(model.pixels(batch)).pooler_output[:, -1]
+
+
+def test_frame_summary_puts_the_frame_on_its_newline_token_and_survives_save_load(tmp_path) -> None:
+    model = _summary_model()
+    model.eval()
+    batch, _ = frames(4)
+    newline = _newline_tokens(model, batch)
+    # Without a summary the newline is one learned vector for every frame; with it, it depends on the frame.
+    assert float((newline - newline.mean(0)).norm(dim=1).min()) > 1e-3
+    plain = GEAModel.build(GEAModel.build_config("test", visual_tokens="batch"), model.text_tokenizer)
+    plain_newline = _newline_tokens(plain, batch)
+    assert torch.allclose(plain_newline, plain_newline[:1].expand_as(plain_newline))
+    loaded = GEAModel.load(model.save(tmp_path / "model"))
+    loaded.eval()
+    assert loaded.config.backbone.frame_summary == "cnn"
+    assert torch.allclose(_newline_tokens(loaded, batch), newline, atol=1e-6)
+    assert torch.allclose(last_hidden_state(loaded, batch), last_hidden_state(model, batch), atol=1e-5)
+
+
+def test_frame_summary_reads_pixels_in_zero_one() -> None:
+    # The model's pixels are SigLIP-normalised ([-1, 1]); the CNN must see [0, 1] (docs/gea.md: on
+    # [-1, 1] the black background swamps the frame and the LM does not learn relations).
+    model = _summary_model()
+    summary = model.backbone.model.gea_frame_summary
+    seen = []
+    handle = summary.net.register_forward_pre_hook(lambda _m, args: seen.append(args[0]))
+    black = np.zeros((32, 32, 3), np.uint8)
+    white = np.full((32, 32, 3), 255, np.uint8)
+    _newline_tokens(model, [black, white])
+    handle.remove()
+    assert float(seen[0][0].abs().max()) == 0.0 and float(seen[0][1].min()) == pytest.approx(1.0)
+
+
+def test_frame_summary_refuses_multi_frame_videos_and_unknown_modes() -> None:
+    model = _summary_model()
+    pixels = model.pixels(frames(2)[0])  # (2, 1, 3, S, S): two one-frame videos
+    with pytest.raises(ValueError, match="one-frame videos"):
+        model.backbone.model.get_video_features(pixels[None, :, 0])  # one two-frame video
+    with pytest.raises(ValueError, match="frame_summary='mlp'; known"):
+        GEAModel.build(GEAModel.build_config("test", frame_summary="mlp"), model.text_tokenizer)
+
+
+@pytest.mark.slow
+def test_frame_summary_lets_a_tiny_model_learn_where_the_ball_is() -> None:
+    # Session 6, tiny, conv stem, 1,000 updates of 16: 0.850 with the summary, 0.575 without (the
+    # majority rate; CNN reference 0.905): benchmarks/gea_grounding.py --babyai side.
+    assert babyai_probe("side", "tiny", "batch", updates=1000, vision_stem="conv", frame_summary="cnn") >= 0.75

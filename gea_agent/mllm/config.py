@@ -37,6 +37,12 @@ class BackboneConfig:
     # 5x5-patch neighbourhood (a grid world's tile and the tiles around it), for from-scratch
     # models (gea_agent.mllm.model.ConvStem).
     vision_stem: str = "patch"
+    # "none": the frame reaches the LM only through its patch tokens (LLaVA-OV as published).
+    # "cnn": a small CNN reads the frame's [0, 1] pixels and its vector is added to the frame's
+    # newline token, the position next to the one that predicts the action (from-scratch models:
+    # their LM does not learn relations between patches, such as "the ball is left of the agent",
+    # from the patch tokens alone; docs/gea.md "A third defect"; gea_agent.mllm.model.FrameSummary).
+    frame_summary: str = "none"
 
     @property
     def tokens_per_frame(self) -> int:

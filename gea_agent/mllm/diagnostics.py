@@ -176,15 +176,16 @@ def babyai_probe_frames(task: str, count: int, seed: int, level: str = "GoToRedB
 
 def babyai_probe(task: str = "heading", backbone: str = "tiny", visual_tokens_mode: str = "batch",
                  updates: int = 600, batch_size: int = 16, lr: float = 1e-3, seed: int = 0,
-                 train_frames: int = 2000, held_out: int = 200, vision_stem: str | None = None) -> float:
+                 train_frames: int = 2000, held_out: int = 200, vision_stem: str | None = None,
+                 frame_summary: str | None = None) -> float:
     """Held-out greedy accuracy after ``updates`` SFT steps of a fresh model on a BabyAI probe."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     spec = babyai_probe_spec(task)
     frames, labels = babyai_probe_frames(task, train_frames + held_out, seed)
     text = train_bpe_tokenizer([prompt_text(spec, "which way"), *spec.text_actions], 300)
-    model = GEAModel.build(GEAModel.build_config(backbone, vision_stem=vision_stem, context=1,
-                                                 visual_tokens=visual_tokens_mode), text, seed=seed)
+    model = GEAModel.build(GEAModel.build_config(backbone, vision_stem=vision_stem, frame_summary=frame_summary,
+                                                 context=1, visual_tokens=visual_tokens_mode), text, seed=seed)
     optimizer = torch.optim.AdamW(model.parameters(), lr=lr)
     model.train()
     for _ in range(updates):

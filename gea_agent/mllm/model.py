@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import json
+import types
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -137,7 +138,7 @@ def recalibrate_visual_norm(model: nn.Module, pixel_batches: Sequence[torch.Tens
     try:
         dtype = next(backbone.parameters()).dtype
         for pixels in pixel_batches:
-            backbone.model.get_video_features(pixels[None].to(norm.norm.running_mean.device, dtype))
+            backbone.model.get_video_features(pixels[:, None].to(norm.norm.running_mean.device, dtype))
     finally:
         norm.calibrating = False
         norm.norm.momentum = momentum
@@ -205,7 +206,76 @@ def apply_vision_stem(backbone: nn.Module, stem: str) -> None:
         raise ValueError(f"vision_stem={stem!r}; known: 'patch', 'conv'")
 
 
-def _load_with_extras(path: Path, stem: str, visual_tokens: str, dtype: torch.dtype) -> nn.Module:
+class FrameSummary(nn.Module):
+    """A small CNN over a frame's pixels in [0, 1]; its vector is added to the frame's newline token.
+
+    Why (docs/gea.md, "A third defect"): a from-scratch GEA reads *what* is in a frame from its patch
+    tokens (the agent's heading: 1.000 on a probe) but does not learn *relations between places*
+    ("the ball is left of where the agent faces") from them in 1,500 updates, where a small CNN
+    needs ~400. The CNN's vector does carry the relation into the LM -- but only on [0, 1] pixels:
+    on SigLIP's [-1, 1] the black background is a large constant input to every convolution window
+    and the frame-specific part of the vector is ~0.2% of it (benchmarks/gea_relation_bisect.py:
+    0.41-0.51 vs 0.775 held-out). The architecture is the probes' reference CNN
+    (:func:`gea_agent.mllm.diagnostics.reference_cnn`) with an average pool that keeps its linear
+    layer small at any image size.
+    """
+
+    def __init__(self, hidden: int, image_mean: Sequence[float], image_std: Sequence[float], grid: int = 8):
+        super().__init__()
+        self.net = nn.Sequential(nn.Conv2d(3, 32, 8, 8), nn.ReLU(), nn.Conv2d(32, 64, 3, padding=1), nn.ReLU(),
+                                 nn.AdaptiveAvgPool2d(grid), nn.Flatten(), nn.Linear(64 * grid * grid, 128),
+                                 nn.ReLU(), nn.Linear(128, hidden))
+        # The model's pixels are normalised with the image mean/std; undo it (not saved: from the config).
+        self.register_buffer("mean", torch.tensor(image_mean, dtype=torch.float32).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(image_std, dtype=torch.float32).view(1, 3, 1, 1), persistent=False)
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        """``(N, 3, S, S)`` normalised pixels -> ``(N, hidden)``."""
+        return self.net(pixels * self.std.to(pixels.dtype) + self.mean.to(pixels.dtype))
+
+
+FRAME_SUMMARY = "gea_frame_summary"  # the FrameSummary's attribute name on the LLaVA-OV model (and in the weights)
+
+
+def _video_features_with_summary(core: nn.Module, pixel_values_videos: torch.Tensor, *args: Any,
+                                 **kwargs: Any) -> Any:
+    """LLaVA-OV's ``get_video_features``, then the frame's :class:`FrameSummary` added to its newline token."""
+    videos, frames = pixel_values_videos.shape[:2]
+    if frames != 1:
+        raise ValueError(f"a frame summary needs one-frame videos (GEA's layout, one newline per frame); got {frames} "
+                         "frames per video: pass pixels as (frames, 1, 3, S, S)")
+    outputs = type(core).get_video_features(core, pixel_values_videos, *args, **kwargs)
+    summary = getattr(core, FRAME_SUMMARY)(pixel_values_videos[:, 0])
+    pooled = outputs.pooler_output
+    outputs.pooler_output = torch.cat([pooled[:, :-1], pooled[:, -1:] + summary[:, None].to(pooled.dtype)], 1)
+    return outputs
+
+
+def apply_frame_summary(backbone: nn.Module, mode: str, image_mean: Sequence[float] = (0.5, 0.5, 0.5),
+                        image_std: Sequence[float] = (0.5, 0.5, 0.5)) -> None:
+    """Give the backbone a :class:`FrameSummary` ("cnn") or none ("none"). Idempotent; an existing one is kept.
+
+    ``get_video_features`` is overridden on the instance (not the class): the forward pass, the
+    policy's prefill and the probes all call it, and the weights keep transformers' names.
+    """
+    core = backbone.model
+    if mode == "none":
+        core.__dict__.pop("get_video_features", None)
+        if hasattr(core, FRAME_SUMMARY):
+            delattr(core, FRAME_SUMMARY)
+        return
+    if mode != "cnn":
+        raise ValueError(f"frame_summary={mode!r}; known: 'none', 'cnn'")
+    if not isinstance(getattr(core, FRAME_SUMMARY, None), FrameSummary):
+        weight = core.multi_modal_projector.linear_2.weight
+        summary = FrameSummary(backbone.config.text_config.hidden_size, image_mean, image_std)
+        core.add_module(FRAME_SUMMARY, summary.to(weight.device, weight.dtype))
+    core.get_video_features = types.MethodType(_video_features_with_summary, core)
+
+
+def _load_with_extras(path: Path, stem: str, visual_tokens: str, dtype: torch.dtype, frame_summary: str = "none",
+                      image_mean: Sequence[float] = (0.5, 0.5, 0.5),
+                      image_std: Sequence[float] = (0.5, 0.5, 0.5)) -> nn.Module:
     """A saved backbone with modules transformers does not know (a conv stem, a VisualTokenNorm):
     load the rest with ``from_pretrained``, add the modules, then load their weights and statistics."""
     from safetensors.torch import load_file
@@ -220,12 +290,15 @@ def _load_with_extras(path: Path, stem: str, visual_tokens: str, dtype: torch.dt
         logging.set_verbosity(verbosity)
     apply_vision_stem(backbone, stem)
     apply_visual_token_mode(backbone, visual_tokens)
+    apply_frame_summary(backbone, frame_summary, image_mean, image_std)
     saved: dict[str, torch.Tensor] = {}
     for shard in sorted(path.glob("*.safetensors")):
         saved.update(load_file(str(shard)))
     extras = {"embeddings.patch_embedding.": backbone.model.vision_tower.embeddings.patch_embedding}
     if visual_tokens == "batch":
         extras[f"multi_modal_projector.{TOKEN_NORM}."] = getattr(backbone.model.multi_modal_projector, TOKEN_NORM)
+    if frame_summary != "none":
+        extras[f"{FRAME_SUMMARY}."] = getattr(backbone.model, FRAME_SUMMARY)
     for marker, module in extras.items():
         if marker.startswith("embeddings.") and stem == "patch":
             continue  # transformers loaded SigLIP's own patch embedding
@@ -257,6 +330,7 @@ class GEAModel(nn.Module):
         self.text_tokenizer = text_tokenizer
         self.config = config
         apply_visual_token_mode(backbone, config.visual_tokens)
+        apply_frame_summary(backbone, config.backbone.frame_summary, config.image_mean, config.image_std)
         ids = special_ids(text_tokenizer)
         self.pad_id, self.eos_id, self.video_id = ids["pad"], ids["eos"], ids["video"]
         base = config.action_token_base if config.action_token_base is not None else len(text_tokenizer)
@@ -338,22 +412,22 @@ class GEAModel(nn.Module):
         if not (directory / CONFIG_FILE).is_file():
             raise FileNotFoundError(f"{directory} is not a GEA checkpoint (no {CONFIG_FILE})")
         config = GEAConfig.from_dict(json.loads((directory / CONFIG_FILE).read_text()))
-        if config.backbone.vision_stem == "patch" and config.visual_tokens != "batch":
+        size = config.backbone
+        if size.vision_stem == "patch" and config.visual_tokens != "batch" and size.frame_summary == "none":
             backbone = LlavaOnevisionForConditionalGeneration.from_pretrained(str(directory / BACKBONE_DIR),
                                                                               dtype=dtype)
         else:  # modules transformers does not know: build the architecture, then load every weight
-            backbone = _load_with_extras(directory / BACKBONE_DIR, config.backbone.vision_stem,
-                                         config.visual_tokens, dtype)
+            backbone = _load_with_extras(directory / BACKBONE_DIR, size.vision_stem, config.visual_tokens, dtype,
+                                         size.frame_summary, config.image_mean, config.image_std)
         text_tokenizer = load_text_tokenizer(directory / BACKBONE_DIR)
         action_dir = directory / ACTION_TOKENIZER_DIR
         action_tokenizer = ActionTokenizer.load(action_dir) if action_dir.is_dir() else None
         return cls(backbone, text_tokenizer, action_tokenizer, config)
 
     @staticmethod
-    def build_config(name: str, vision_stem: str | None = None, **changes: Any) -> GEAConfig:
-        backbone = get_backbone_config(name)
-        if vision_stem is not None:
-            backbone = replace(backbone, vision_stem=vision_stem)
+    def build_config(name: str, vision_stem: str | None = None, frame_summary: str | None = None,
+                     **changes: Any) -> GEAConfig:
+        backbone = get_backbone_config(name).with_(vision_stem=vision_stem, frame_summary=frame_summary)
         return GEAConfig(backbone=backbone, **changes)
 
     # -- inputs --------------------------------------------------------------------------------------

@@ -70,6 +70,7 @@ class SFTConfig:
     # checkpoint and used for validation (gea_agent.mllm.model.recalibrate_visual_norm).
     calibration_spans: int = 512
     vision_stem: str = "patch"  # "conv": 3x3 convolutions over the patch grid (models built from scratch)
+    frame_summary: str = "none"  # "cnn": a small CNN's frame vector at the newline token (built from scratch)
     patch_size: int | None = None
     save_every: int = 500
     val_every: int = 500
@@ -135,7 +136,8 @@ def build_model(config: SFTConfig, sources: dict[str, Any]) -> GEAModel:
     if Path(config.backbone).is_dir():
         return GEAModel.from_backbone(config.backbone, action_tokenizer, context=config.context, check_texts=corpus)
     text_tokenizer = train_bpe_tokenizer(corpus, vocab_size=config.text_vocab)
-    model_config = GEAModel.build_config(config.backbone, vision_stem=config.vision_stem, context=config.context,
+    model_config = GEAModel.build_config(config.backbone, vision_stem=config.vision_stem,
+                                         frame_summary=config.frame_summary, context=config.context,
                                          visual_tokens=config.visual_tokens,
                                          info={"trained_on": sorted(sources)})
     model_config = replace(model_config, backbone=model_config.backbone.with_(
@@ -344,6 +346,9 @@ def parse_args(argv: list[str] | None) -> SFTConfig:
                         f"(default {defaults.visual_tokens}; 'none' = LLaVA-OV as published)")
     parser.add_argument("--vision-stem", choices=["patch", "conv"], default=defaults.vision_stem,
                         help="vision stem of a model built from scratch (default: SigLIP's patch embedding)")
+    parser.add_argument("--frame-summary", choices=["none", "cnn"], default=defaults.frame_summary,
+                        help="'cnn': a small CNN over the [0, 1] frame adds its vector to the frame's newline token "
+                        "(models built from scratch; default: none, the patch tokens only)")
     parser.add_argument("--save-dtype", choices=["float32", "bfloat16", "float16"], default=defaults.save_dtype)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on small shared CPUs)")
     args = vars(parser.parse_args(argv))
