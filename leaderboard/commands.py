@@ -12,6 +12,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from gea_api.agents import UnknownAgentError, describe_agent, is_privileged, resolve_agent
+from gea_api.provenance import provenance
 from gea_envs._deps import MissingDependencyError, missing_extra
 from gea_envs.benchmarks import BenchmarksConfigError, BenchmarksFile, load_benchmarks
 from gea_envs.registry import active_benchmarks, register_benchmarks
@@ -24,8 +25,6 @@ from leaderboard.results import (
     ResultsFileError,
     ResultsWriter,
     RunManifest,
-    git_commit,
-    package_versions,
     prepare_out_dir,
     read_records,
 )
@@ -83,7 +82,7 @@ def command_run(args: argparse.Namespace) -> int:
         agent=args.agent, seed=args.seed, split=split,
         episodes={k: {t: episodes[k] for t in v} for k, v in tasks.items()},
         benchmarks_file=str(benchmarks.path), benchmarks_sha256=benchmarks.sha256,
-        git_commit=git_commit(), packages=package_versions(), label=args.label, max_steps=args.max_steps,
+        **provenance(), label=args.label, max_steps=args.max_steps,
         training=describe_agent(ref), invalid_action=args.invalid_action,
         agent_name=ref.name, agent_args=ref.args, privileged=privileged,
     )

@@ -10,25 +10,19 @@ from __future__ import annotations
 import json
 import os
 import platform
-import subprocess
 import sys
-from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 from gea_api.agent_args import format_args
 from gea_api.agents import AgentRef, UnknownAgentError, resolve_agent
+from gea_api.provenance import identity_changes
 from gea_envs.core import InvalidActionMode
 
 RESULTS_FILE = "episodes.jsonl"
 RETRIED_ERRORS_FILE = "retried-errors.jsonl"  # error records replaced by a --retry-errors resume
 MANIFEST_FILE = "manifest.json"
-TRACKED_PACKAGES = (
-    "gea-suite", "gymnasium", "numpy", "minigrid", "metaworld", "mujoco", "torch",
-    "stable-baselines3", "transformers", "rliable", "ray",
-)
 
 
 class ResultsFileError(ValueError):
@@ -165,7 +159,7 @@ class RunManifest:
     benchmarks_file: str
     benchmarks_sha256: str
     command: list[str] = field(default_factory=lambda: list(sys.argv))
-    git_commit: str | None = None
+    git_commit: str | None = None  # git_commit, packages, python: gea_api.provenance.provenance()
     packages: dict[str, str] = field(default_factory=dict)
     python: str = field(default_factory=platform.python_version)
     label: str | None = None
@@ -212,16 +206,15 @@ class RunManifest:
     def check_resumes(self, previous: RunManifest, out_dir: Path) -> None:
         """Raise :class:`ResultsFileError` naming each difference if ``previous`` (the manifest
         in ``out_dir``) is another run than this one."""
-        mine, theirs = self.identity(), previous.identity()
+        changes = identity_changes(previous.identity(), self.identity())
         def shown(key: str, value: Any) -> str:
             return repr(value[:12]) if key == "benchmarks_sha256" and isinstance(value, str) else repr(value)
 
-        changed = [f"{key} {shown(key, theirs.get(key))} -> {shown(key, mine[key])}"
-                   for key in mine if mine[key] != theirs.get(key)]
+        changed = [f"{c.key} {shown(c.key, c.recorded)} -> {shown(c.key, c.asked)}" for c in changes]
         if not changed:
             return
         hint = ""
-        if mine["benchmarks_sha256"] != theirs.get("benchmarks_sha256"):
+        if any(c.key == "benchmarks_sha256" for c in changes):
             hint = f" (the run used {previous.benchmarks_file}; that file has changed since, or another file is used)"
         raise ResultsFileError(
             f"{out_dir} holds another run: {'; '.join(changed)}{hint}. "
@@ -242,26 +235,6 @@ class RunManifest:
             raise ResultsFileError(f"{out_dir} is not a leaderboard run: no {MANIFEST_FILE}") from err
         except (json.JSONDecodeError, TypeError) as err:
             raise ResultsFileError(f"{path}: malformed manifest ({err})") from err
-
-
-def git_commit(repo: Path | None = None) -> str | None:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=repo or Path(__file__).parent, capture_output=True, text=True, timeout=5
-        )
-    except (OSError, subprocess.TimeoutExpired):
-        return None
-    return out.stdout.strip() or None
-
-
-def package_versions(names: Iterable[str] = TRACKED_PACKAGES) -> dict[str, str]:
-    versions = {}
-    for name in names:
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            continue
-    return versions
 
 
 def prepare_out_dir(out_dir: Path) -> None:

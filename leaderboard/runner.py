@@ -9,20 +9,18 @@ died) is retried once, then recorded with ``status: "error"``; it is never dropp
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
-import sys
+import functools
 import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass, field
-from multiprocessing.connection import Connection, wait
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 
+from gea_api.pool import EnvCache, JobFailed, WorkerPool, limit_threads, limit_torch_threads, take_job
 from gea_api.seeding import episode_seed  # shared with gea-collect; re-exported here
 from gea_envs.benchmarks import BenchmarksFile, load_benchmarks
 from gea_envs.core import InvalidActionMode
@@ -99,14 +97,10 @@ class ChunkRunner:
         self.benchmarks = load_benchmarks(config.benchmarks_file)
         register_benchmarks(self.benchmarks)
         self.agent = make_agent(config.agent)
-        self._envs: dict[str, list[gym.Env]] = {}
+        self._envs: EnvCache[list[gym.Env]] = EnvCache(self.MAX_CACHED_TASKS, close=_close_envs)
 
     def _envs_for(self, env_id: str, split: str, count: int) -> list[gym.Env]:
-        key = f"{env_id}@{split}"
-        envs = self._envs.pop(key, [])
-        while len(self._envs) >= self.MAX_CACHED_TASKS:
-            for env in self._envs.pop(next(iter(self._envs))):
-                env.close()
+        envs = self._envs.get(f"{env_id}@{split}", list)
         kwargs: dict[str, Any] = {"split": split, "invalid_action": self.config.invalid_action}
         if self.config.max_steps is not None:
             kwargs["max_episode_steps"] = self.config.max_steps
@@ -114,14 +108,13 @@ class ChunkRunner:
             kwargs["render_size"] = self.config.render_size
         while len(envs) < count:
             envs.append(gym.make(env_id, **kwargs))
-        self._envs[key] = envs
         return envs[:count]  # a smaller chunk (a retry, the last of a task) leaves the rest cached
 
     def run(self, chunk: list[EpisodeItem]) -> Iterator[Event]:
         try:
             envs = self._envs_for(chunk[0].env_id, chunk[0].split, len(chunk))
         except Exception:  # noqa: BLE001 - the env could not be built: every episode failed
-            self._envs.pop(f"{chunk[0].env_id}@{chunk[0].split}", None)
+            self._envs.discard(f"{chunk[0].env_id}@{chunk[0].split}")
             message = traceback.format_exc(limit=4)
             for item in chunk:
                 yield ("failed", (item, message))
@@ -199,44 +192,12 @@ class ChunkRunner:
         return str(rel)
 
     def close(self) -> None:
-        for envs in self._envs.values():
-            for env in envs:
-                env.close()
-        self._envs.clear()
+        self._envs.close()
 
 
-def _limit_threads() -> None:
-    # On 2 cores, one torch thread per process is several times faster than two. The variable
-    # is read when torch starts, so an agent that imports torch later gets one thread too;
-    # importing torch here would cost every worker seconds of start-up for agents that never
-    # use it (random, expert: most of a short BabyAI run).
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    _limit_torch_threads()
-
-
-def _limit_torch_threads() -> None:
-    """One torch thread, if torch is loaded (it ignores OMP_NUM_THREADS set after it started)."""
-    torch = sys.modules.get("torch")
-    if torch is not None:
-        torch.set_num_threads(1)
-
-
-def _worker_main(conn: Connection, config: RunConfig) -> None:
-    _limit_threads()
-    runner = ChunkRunner(config)
-    _limit_torch_threads()  # the agent may have imported torch
-    try:
-        while True:
-            chunk = conn.recv()
-            if chunk is None:
-                break
-            for event in runner.run(chunk):
-                conn.send(event)
-            conn.send(("chunk_done", None))
-    except (EOFError, KeyboardInterrupt):
-        pass
-    finally:
-        runner.close()
+def _close_envs(envs: list[gym.Env]) -> None:
+    for env in envs:
+        env.close()
 
 
 # -- executors ---------------------------------------------------------------------------------
@@ -249,120 +210,31 @@ OnEvent = Callable[[Event], None]
 PIPELINE_DEPTH = 2
 
 
-@dataclass
-class _Worker:
-    process: Any
-    conn: Connection
-    # Sent and not yet done, oldest first. The worker runs them in order, so only the oldest
-    # has started; the others are only in its pipe.
-    chunks: deque[list[EpisodeItem]] = field(default_factory=deque)
-    reported: set[int] = field(default_factory=set)  # episodes of the oldest chunk with an event
-    last_env_id: str | None = None
-
-
-def take_chunk(queue: deque[list[EpisodeItem]], last_env_id: str | None, running: set[str]) -> list[EpisodeItem]:
-    """The next chunk for a worker: of the task it has envs for, else of a task no other worker
-    is running, else the first. Building a simulator can cost more than an episode."""
-    for wanted in (lambda c: c[0].env_id == last_env_id, lambda c: c[0].env_id not in running):
-        for index, chunk in enumerate(queue):
-            if wanted(chunk):
-                del queue[index]
-                return chunk
-    return queue.popleft()
+def chunk_env_id(chunk: list[EpisodeItem]) -> str:
+    """What a worker builds for a chunk (building a simulator can cost more than an episode)."""
+    return chunk[0].env_id
 
 
 class LocalExecutor:
-    """Worker processes on this machine (spawned: no simulator/GL state crosses a fork)."""
+    """Worker processes on this machine: a :class:`gea_api.pool.WorkerPool` of ``ChunkRunner``s."""
 
     def __init__(self, workers: int):
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.workers = workers
-        self._ctx = mp.get_context("spawn")
-
-    def _start(self, config: RunConfig) -> _Worker:
-        parent, child = self._ctx.Pipe()
-        process = self._ctx.Process(target=_worker_main, args=(child, config), daemon=True)
-        process.start()
-        child.close()
-        return _Worker(process, parent)
-
-    def _assign(self, pool: list[_Worker], queue: deque[list[EpisodeItem]], config: RunConfig) -> None:
-        """Give every idle worker a chunk, then each a chunk ahead while the queue still holds
-        one per worker (near the end a chunk waiting behind another would idle a worker)."""
-        for depth in range(1, PIPELINE_DEPTH + 1):
-            for index, worker in enumerate(pool):
-                if not queue or len(worker.chunks) >= depth or (depth > 1 and len(queue) < len(pool)):
-                    continue
-                if not worker.chunks and not worker.process.is_alive():
-                    worker = pool[index] = self._start(config)
-                running = {c[0].env_id for w in pool if w is not worker for c in w.chunks}
-                chunk = take_chunk(queue, worker.last_env_id, running)
-                try:
-                    worker.conn.send(chunk)
-                except (BrokenPipeError, OSError):
-                    # It died since it was last seen alive (a chunk ahead goes to a worker that
-                    # may be dying in its current one): the chunk never reached it.
-                    queue.appendleft(chunk)
-                    if not worker.chunks:  # nothing running to report its death: replace it
-                        pool[index] = self._start(config)  # (it gets work on the next call)
-                    continue  # else its death is seen by run()'s wait(), and handled there
-                worker.chunks.append(chunk)
-                worker.last_env_id = chunk[0].env_id
 
     def run(self, queue: deque[list[EpisodeItem]], config: RunConfig, on_event: OnEvent) -> None:
-        pool = [self._start(config) for _ in range(min(self.workers, len(queue)))]
-        try:
-            while queue or any(w.chunks for w in pool):
-                self._assign(pool, queue, config)
-                busy = [w for w in pool if w.chunks]
-                if not busy:  # every send failed and the workers were replaced: assign again
-                    continue
-                ready = wait([w.conn for w in busy] + [w.process.sentinel for w in busy])
-                for worker in busy:
-                    if worker.conn in ready or worker.process.sentinel in ready:
-                        self._drain(worker, on_event)
-                        if worker.chunks and not worker.process.is_alive():
-                            self._drain(worker, on_event)  # events sent just before it died
-                            self._crashed(worker, queue, on_event)
-                            pool[pool.index(worker)] = self._start(config)
-        finally:
-            for worker in pool:
-                try:
-                    worker.conn.send(None)
-                except (BrokenPipeError, OSError):
-                    pass
-            for worker in pool:
-                worker.process.join(timeout=10)
-                if worker.process.is_alive():
-                    worker.process.kill()
+        def on_failed(failure: JobFailed[list[EpisodeItem]]) -> None:
+            """The chunk's episodes without an event failed (an episode's own failure is an event)."""
+            reported = {payload["episode"] if kind == "record" else payload[0].episode
+                        for kind, payload in failure.events}
+            why = failure.error or f"worker process died (exit code {failure.exitcode}) while running this episode"
+            for item in failure.job:
+                if item.episode not in reported:
+                    on_event(("failed", (item, why)))
 
-    @staticmethod
-    def _drain(worker: _Worker, on_event: OnEvent) -> None:
-        while worker.chunks and worker.conn.poll():
-            try:
-                kind, payload = worker.conn.recv()
-            except (EOFError, OSError):
-                return
-            if kind == "chunk_done":
-                worker.chunks.popleft()
-                worker.reported = set()
-                continue
-            item_episode = payload["episode"] if kind == "record" else payload[0].episode
-            worker.reported.add(item_episode)
-            on_event((kind, payload))
-
-    @staticmethod
-    def _crashed(worker: _Worker, queue: deque[list[EpisodeItem]], on_event: OnEvent) -> None:
-        """The oldest chunk's episodes without an event failed; the chunks behind it never
-        started, so they go back to the queue's front as they were (no attempt spent)."""
-        code = worker.process.exitcode
-        running = worker.chunks.popleft()
-        queue.extendleft(reversed(worker.chunks))
-        worker.chunks.clear()
-        for item in running:
-            if item.episode not in worker.reported:
-                on_event(("failed", (item, f"worker process died (exit code {code}) while running this episode")))
+        pool = WorkerPool(self.workers, functools.partial(ChunkRunner, config), pipeline_depth=PIPELINE_DEPTH)
+        pool.run(queue, chunk_env_id, lambda chunk, event: on_event(event), on_failed)
 
 
 class RayExecutor:
@@ -394,7 +266,7 @@ class RayExecutor:
                     if not queue:
                         break
                     running = {c[0].env_id for _, c in pending.values()}
-                    chunk = take_chunk(queue, last_env[index], running)
+                    chunk = take_job(queue, last_env[index], running, chunk_env_id)
                     last_env[index] = chunk[0].env_id
                     pending[actors[index].run.remote(chunk)] = (index, chunk)
                 done, _ = ray.wait(list(pending), num_returns=1)
@@ -417,9 +289,9 @@ class RayExecutor:
 
 class _RayChunkRunner:
     def __init__(self, config: RunConfig):
-        _limit_threads()
+        limit_threads()
         self.runner = ChunkRunner(config)
-        _limit_torch_threads()
+        limit_torch_threads()
 
     def run(self, chunk: list[EpisodeItem]) -> list[Event]:
         return list(self.runner.run(chunk))
