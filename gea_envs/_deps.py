@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import re
+from collections.abc import Iterator
 from importlib import metadata
 from types import ModuleType
 
@@ -58,3 +60,21 @@ def missing_extra(err: ModuleNotFoundError, purpose: str) -> MissingDependencyEr
         f"{purpose} needs the Python package {module!r}, which is not installed: "
         f"pip install 'gea-suite[{extras[0]}]'{others}, or pip install -e '.[{extras[0]}]' in a checkout"
     )
+
+
+@contextlib.contextmanager
+def extra_imports(purpose: str) -> Iterator[None]:
+    """Imports of packages that come with an extra: a missing one raises :class:`MissingDependencyError`
+    naming the extra, instead of a bare ``ModuleNotFoundError`` (a module no extra provides still raises
+    as it is). For a console script's module-level imports, which run before its ``main``::
+
+        with extra_imports("gea-bc"):
+            import torch
+    """
+    try:
+        yield
+    except ModuleNotFoundError as err:
+        missing = missing_extra(err, purpose)
+        if missing is None:
+            raise
+        raise missing from err

@@ -16,6 +16,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from gea_api.cli import DefaultsHelpFormatter
+
 
 def _positive_int(text: str) -> int:
     value = int(text)
@@ -31,24 +33,13 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
-class _DefaultsFormatter(argparse.HelpFormatter):
-    """``--help`` names each option's default, where it has one its help does not already state."""
-
-    def _get_help_string(self, action: argparse.Action) -> str:
-        text = action.help or ""
-        unset = action.default is None or action.default is False or action.default == argparse.SUPPRESS
-        if not unset and "default" not in text:
-            text += " (default: %(default)s)"
-        return text
-
-
 AGENT_ARGS_HELP = ("the agent's options, key=value separated by commas (e.g. --agent sb3 --agent-args "
                    "path=babyai-GoToRedBallNoDists-ppo,sample=true); an unknown key lists the valid ones")
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gea-leaderboard", description=__doc__.split("\n")[0],
-                                     formatter_class=_DefaultsFormatter)
+                                     formatter_class=DefaultsHelpFormatter)
     parser.add_argument("--benchmarks-file", help="benchmarks YAML (default: the packaged gea_envs/benchmarks.yaml)")
     commands = parser.add_subparsers(dest="command", required=True)
 
@@ -104,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="replay recorded miniwob episodes in the simulator (needed by the DOM expert)")
     steps.add_argument("--out", type=Path, help="write step_accuracy.json and step_accuracy.md here")
     for command in commands.choices.values():
-        command.formatter_class = _DefaultsFormatter
+        command.formatter_class = DefaultsHelpFormatter
     return parser
 
 

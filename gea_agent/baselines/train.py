@@ -26,6 +26,7 @@ from typing import Any
 import yaml
 
 from gea_agent.checkpoints import resolve_checkpoint
+from gea_api.cli import DefaultsHelpFormatter
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 RUN_KEYS = {"n_envs", "n_timesteps", "policy", "frame_stack", "render_size"}
@@ -268,9 +269,10 @@ def train(config: TrainConfig, out: Path, checkpoint_every: int, progress: bool 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gea-baselines", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="gea-baselines", description=__doc__.split("\n")[0],
+                                     formatter_class=DefaultsHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True)
-    t = commands.add_parser("train", help="train (or resume) an SB3 specialist")
+    t = commands.add_parser("train", help="train (or resume) an SB3 specialist", formatter_class=DefaultsHelpFormatter)
     t.add_argument("--benchmark", required=True)
     t.add_argument("--task", required=True, action="append", help="repeat for a multi-task policy")
     t.add_argument("--algo", choices=ALGOS, default="ppo")
@@ -291,12 +293,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from gea_envs._deps import MissingDependencyError  # after parsing: --help imports no env registry
+
     try:
         if args.timesteps is not None and args.timesteps < 1:
             raise BaselineConfigError(f"--timesteps must be positive, got {args.timesteps}")
         config = build_config(args)
         path = train(config, args.out, args.checkpoint_every, progress=not args.no_progress)
-    except (BaselineConfigError, KeyError) as err:
+    except (BaselineConfigError, KeyError, MissingDependencyError) as err:
         print(f"gea-baselines: error: {err.args[0] if err.args else err}", file=sys.stderr)
         return 2
     print(f"model: {path}\nevaluate: gea-leaderboard run --agent sb3:{args.out} --benchmarks {config.benchmark} "

@@ -43,20 +43,24 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
-import torch.nn.functional as F
-from safetensors.torch import save_file
 
-from gea_agent.bc.data import preload
-from gea_agent.bc.model import (
-    BCPolicy,
-    ModelConfig,
-    collate_instructions,
-    frames_to_input,
-    instruction_to_input,
-)
-from gea_agent.data import EpisodeSource, open_source
-from gea_agent.data.sampler import Span, SpanDataset, SpanSampler
+from gea_envs._deps import extra_imports
+
+with extra_imports("gea-bc"):  # torch, safetensors, pyarrow: the 'agent' extra
+    import torch
+    import torch.nn.functional as F
+    from safetensors.torch import save_file
+
+    from gea_agent.bc.data import preload
+    from gea_agent.bc.model import (
+        BCPolicy,
+        ModelConfig,
+        collate_instructions,
+        frames_to_input,
+        instruction_to_input,
+    )
+    from gea_agent.data import EpisodeSource, open_source
+    from gea_agent.data.sampler import Span, SpanDataset, SpanSampler
 
 CONFIG_FILE, CHECKPOINT_FILE, MODEL_FILE = "config.json", "checkpoint.pt", "model.safetensors"
 LOG_FILE, SUMMARY_FILE = "log.jsonl", "summary.json"

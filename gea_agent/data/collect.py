@@ -35,6 +35,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from gea_api.cli import DefaultsHelpFormatter
 from gea_api.datasets.native import (
     DATA_DIR,
     FORMAT,
@@ -277,7 +278,7 @@ def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="gea-collect", description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+                                     formatter_class=DefaultsHelpFormatter)
     parser.add_argument("--benchmarks-file", help="benchmarks YAML (default: the packaged gea_envs/benchmarks.yaml)")
     parser.add_argument("--benchmark", required=True, help="benchmark key in benchmarks.yaml (babyai, metaworld)")
     parser.add_argument("--tasks", nargs="+", help="task names (default: every task of the benchmark)")

@@ -26,11 +26,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
-from gea_agent.rl.actor import LORA_TARGET, GEAActorCritic, Sample
-from gea_agent.rl.envs import EnvPool, ProcessEnvPool, make_pool
-from gea_agent.rl.ppo import explained_variance, gae, ppo_policy_loss
+from gea_api.cli import DefaultsHelpFormatter
+from gea_envs._deps import extra_imports
+
+with extra_imports("gea-rl"):  # torch, transformers, peft: the 'agent' extra
+    import torch
+
+    from gea_agent.rl.actor import LORA_TARGET, GEAActorCritic, Sample
+    from gea_agent.rl.envs import EnvPool, ProcessEnvPool, make_pool
+    from gea_agent.rl.ppo import explained_variance, gae, ppo_policy_loss
 
 STATE_DIR, STATE_FILE, LOG_FILE, MODEL_DIR = "train_state", "state.pt", "log.csv", "model"
 RECORD_FILE = "rl_run.json"  # in MODEL_DIR: the budget behind the checkpoint (gea_agent.mllm.agent.describe)
@@ -367,7 +372,7 @@ def train(config: RLConfig, log: Any = print) -> Path:
 
 def parse_args(argv: list[str] | None) -> RLConfig:
     parser = argparse.ArgumentParser(prog="gea-rl", description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                     formatter_class=DefaultsHelpFormatter)
     defaults = {f.name: f for f in fields(RLConfig)}
     for f in fields(RLConfig):
         flag = "--" + f.name.replace("_", "-")

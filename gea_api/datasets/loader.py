@@ -19,7 +19,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow.parquet as pq
+
+from gea_envs._deps import extra_imports
+
+with extra_imports("The episode dataset format (Parquet)"):
+    import pyarrow.parquet as pq
 
 from gea_api.datasets.episode import Episode
 from gea_api.datasets.external import LeRobotSource, RLDSSource

@@ -27,9 +27,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 from PIL import Image
+
+from gea_envs._deps import extra_imports
+
+with extra_imports("The episode dataset format (Parquet)"):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
 
 from gea_api.datasets.episode import Episode
 from gea_api.datasets.sources import EpisodeRef, EpisodeSource, LRUCache, validate_span
