@@ -24,9 +24,6 @@ HELP_CHECKS = {
     "gea-rl": (["--help"], "--updates", "100"),
     "gea-bc": (["--help"], "--steps", "3000"),
 }
-# gea_agent/mllm/sft.py belongs to the #15 work in progress: its parser is still argparse's plain
-# RawDescriptionHelpFormatter (switching it to gea_api.cli.DefaultsHelpFormatter is the fix).
-SFT_PENDING = pytest.mark.xfail(strict=True, reason="gea-sft's parser does not use DefaultsHelpFormatter yet")
 
 
 def console_main(script: str):
@@ -38,7 +35,7 @@ def test_every_console_script_has_a_help_check():
     assert set(HELP_CHECKS) == set(SCRIPTS)
 
 
-@pytest.mark.parametrize("script", [pytest.param(s, marks=SFT_PENDING) if s == "gea-sft" else s for s in HELP_CHECKS])
+@pytest.mark.parametrize("script", HELP_CHECKS)
 def test_help_runs_and_names_the_defaults(script, capsys, monkeypatch):
     pytest.importorskip("torch", reason="gea-sft, gea-rl and gea-bc need the 'agent' extra")
     monkeypatch.setenv("COLUMNS", "250")  # one line per option, so the default sits on the option's line
@@ -61,6 +58,7 @@ def _import_without(monkeypatch, module: str, missing: str):
 @pytest.mark.parametrize("module, missing, extra, purpose", [
     ("gea_agent.rl.train", "torch", "agent", "gea-rl"),
     ("gea_agent.bc.train", "torch", "agent", "gea-bc"),
+    ("gea_agent.mllm.sft", "torch", "agent", "gea-sft"),
     ("gea_api.datasets.native", "pyarrow", "agent", "The episode dataset format"),
     ("gea_api.datasets.loader", "pyarrow", "agent", "The episode dataset format"),
     ("gea_api.datasets.external", "pyarrow", "agent", "The episode dataset format"),

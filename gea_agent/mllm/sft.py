@@ -30,13 +30,17 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import torch
+from gea_api.cli import DefaultsHelpFormatter
+from gea_envs._deps import extra_imports
 
-from gea_agent.data import open_source
-from gea_agent.data.sampler import Span, SpanSampler
-from gea_agent.mllm.model import VISUAL_TOKEN_MODES, GEAModel, recalibrate_visual_norm
-from gea_agent.mllm.prompt import prompt_text
-from gea_agent.mllm.text import train_bpe_tokenizer
+with extra_imports("gea-sft"):  # torch, transformers, tokenizers: the 'agent' extra
+    import torch
+
+    from gea_agent.data import open_source
+    from gea_agent.data.sampler import Span, SpanSampler
+    from gea_agent.mllm.model import VISUAL_TOKEN_MODES, GEAModel, recalibrate_visual_norm
+    from gea_agent.mllm.prompt import prompt_text
+    from gea_agent.mllm.text import train_bpe_tokenizer
 
 STATE_DIR = "train_state"
 RUN_FILE = "run.json"
@@ -326,7 +330,7 @@ def train(config: SFTConfig, log: Any = print) -> Path:
 def parse_args(argv: list[str] | None) -> SFTConfig:
     defaults = SFTConfig(data=[], out="")
     parser = argparse.ArgumentParser(prog="gea-sft", description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+                                     formatter_class=DefaultsHelpFormatter)
     parser.add_argument("--data", nargs="+", required=True, help="training dataset directories (gea-collect, "
                         "RLDS export or LeRobot layouts)")
     parser.add_argument("--val-data", nargs="*", default=[], help="held-out episodes for the validation loss")
