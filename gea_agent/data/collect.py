@@ -19,19 +19,18 @@ with more episodes or more tasks appends. Exit status: 0 when every task has its
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
+import functools
 import importlib
 import json
 import math
-import multiprocessing as mp
 import os
-import platform
 import sys
 import time
 import traceback
+from collections import deque
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -47,15 +46,14 @@ from gea_api.datasets.native import (
     shard_name,
     write_shard,
 )
+from gea_api.pool import EnvCache, Event, JobFailed, WorkerPool
+from gea_api.provenance import identity_changes, provenance
 from gea_api.seeding import episode_seed
 from gea_envs.benchmarks import BenchmarksConfigError, load_benchmarks
 from gea_envs.core import as_render_size
 from gea_envs.registry import active_benchmarks, register_benchmarks
 
 GENERATOR = "gea-collect/1"
-TRACKED_PACKAGES = ("gea-suite", "gymnasium", "numpy", "minigrid", "metaworld", "mujoco", "pyarrow", "pillow")
-# Identity of a dataset: a rerun into the same directory must agree on these.
-IDENTITY = ("format", "benchmark", "split", "seed", "expert", "render_size", "max_steps")
 
 
 @dataclass(frozen=True)
@@ -76,8 +74,9 @@ class ChunkJob:
 
 
 # -- inside a worker ---------------------------------------------------------------------------
-_ENVS: dict[str, tuple[Any, Any]] = {}  # env id -> (env, expert), the last two tasks of this process
 MAX_CACHED_ENVS = 2
+# (env, expert) of the last two tasks this process ran (a pool worker, or this process with --workers 1).
+_ENVS: EnvCache[tuple[Any, Any]] = EnvCache(MAX_CACHED_ENVS, close=lambda pair: pair[0].close())
 
 
 class AgentExpert:
@@ -118,28 +117,27 @@ def make_expert_for(env: Any, expert: str) -> Any:
     return getattr(importlib.import_module(module), attr)(env)
 
 
+def _env_key(job: ChunkJob) -> str:
+    env_id = load_benchmarks(job.benchmarks_file).benchmark(job.benchmark).env_id(job.task)
+    return f"{env_id}@{job.split}@{job.render_size}@{job.expert}"
+
+
 def _env_for(job: ChunkJob) -> tuple[Any, Any]:
-    import gymnasium as gym
+    def build() -> tuple[Any, Any]:
+        import gymnasium as gym
 
-    from gea_envs import register_benchmarks
+        from gea_envs import register_benchmarks
 
-    bench = load_benchmarks(job.benchmarks_file).benchmark(job.benchmark)
-    env_id = bench.env_id(job.task)
-    key = f"{env_id}@{job.split}@{job.render_size}@{job.expert}"
-    if key in _ENVS:
-        _ENVS[key] = _ENVS.pop(key)  # most recently used last
-        return _ENVS[key]
-    while len(_ENVS) >= MAX_CACHED_ENVS:
-        env, _ = _ENVS.pop(next(iter(_ENVS)))
-        env.close()
-    if env_id not in gym.registry:
-        register_benchmarks(load_benchmarks(job.benchmarks_file))
-    kwargs: dict[str, Any] = {"split": job.split, "render_size": job.render_size}
-    if job.max_steps is not None:
-        kwargs["max_episode_steps"] = job.max_steps
-    env = gym.make(env_id, **kwargs)
-    _ENVS[key] = (env, make_expert_for(env, job.expert))
-    return _ENVS[key]
+        env_id = load_benchmarks(job.benchmarks_file).benchmark(job.benchmark).env_id(job.task)
+        if env_id not in gym.registry:
+            register_benchmarks(load_benchmarks(job.benchmarks_file))
+        kwargs: dict[str, Any] = {"split": job.split, "render_size": job.render_size}
+        if job.max_steps is not None:
+            kwargs["max_episode_steps"] = job.max_steps
+        env = gym.make(env_id, **kwargs)
+        return env, make_expert_for(env, job.expert)
+
+    return _ENVS.get(_env_key(job), build)
 
 
 def run_attempt(env: Any, expert: Any, attempt: int, seed: int) -> RecordedEpisode:
@@ -175,24 +173,25 @@ def run_chunk(job: ChunkJob) -> dict[str, Any]:
         except Exception:  # noqa: BLE001 - a failed attempt is skipped like an unsuccessful one
             attempts.append(RecordedEpisode(attempt, seed, None, "", [], [], [], False,
                                             error=traceback.format_exc(limit=3).strip()[-1000:]))
-            for key in [k for k, v in _ENVS.items() if v[0] is env]:  # rebuild the env: its state is unknown
-                _ENVS.pop(key)[0].close()
+            _ENVS.discard(_env_key(job))  # rebuild the env: its state is unknown
             env, expert = _env_for(job)
     path = Path(job.out_dir) / DATA_DIR / job.task / shard_name(job.start, job.stop)
     return write_shard(path, spec_of(env), attempts, job.start, job.stop)
 
 
-def _init_worker(benchmarks_file: str) -> None:
-    register_benchmarks(benchmarks_file)  # a spawned worker registers the coordinator's file, given explicitly
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    with contextlib.suppress(Exception):  # die with the coordinator (Linux), never write shards orphaned
-        import ctypes
-        import signal
+class ChunkCollector:
+    """A pool worker's :class:`gea_api.pool.JobRunner`: each chunk job ends as one ``("shard", footer)``
+    event (its shard is written)."""
 
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    if "torch" in sys.modules:  # an expert that uses torch: one thread per process on few cores
-        sys.modules["torch"].set_num_threads(1)
+    def __init__(self, benchmarks_file: str):
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        register_benchmarks(benchmarks_file)  # a spawned worker registers the coordinator's file, given explicitly
+
+    def run(self, job: ChunkJob) -> Iterator[Event]:
+        yield ("shard", run_chunk(job))
+
+    def close(self) -> None:
+        _ENVS.close()
 
 
 # -- the coordinator ---------------------------------------------------------------------------
@@ -243,14 +242,6 @@ class TaskState:
         size = min(chunk_size, max(1, math.ceil((self.target - expected) / rate)))
         stop = min(position + size, self.max_attempts, *later) if later else min(position + size, self.max_attempts)
         return position, stop
-
-
-def package_versions() -> dict[str, str]:
-    versions = {}
-    for name in TRACKED_PACKAGES:
-        with contextlib.suppress(metadata.PackageNotFoundError):
-            versions[name] = metadata.version(name)
-    return versions
 
 
 def build_manifest(identity: dict[str, Any], states: dict[str, TaskState], previous: dict[str, Any],
@@ -327,12 +318,13 @@ def _collect(args: argparse.Namespace, argv: list[str] | None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     render_size = as_render_size(args.render_size or bench.render_size)
+    # The dataset's resume identity (gea_api.provenance): a rerun into the same directory must agree on it.
     identity = dict(format=FORMAT, benchmark=bench.key, split=args.split, seed=args.seed, expert=args.expert,
                     render_size=list(render_size), max_steps=args.max_steps or bench.max_steps)
     previous = read_manifest(out) or {}
-    mismatch = {k: (previous[k], identity[k]) for k in IDENTITY if k in previous and previous[k] != identity[k]}
-    if mismatch:
-        details = ", ".join(f"{k}: {old!r} there, {new!r} asked" for k, (old, new) in mismatch.items())
+    changes = identity_changes(previous, identity)
+    if changes:
+        details = ", ".join(f"{c.key}: {c.recorded!r} there, {c.asked!r} asked" for c in changes)
         print(f"gea-collect: {out} holds a different dataset ({details}); use another --out", file=sys.stderr)
         return 2
     max_attempts = args.max_attempts or 4 * args.episodes + 16
@@ -344,9 +336,8 @@ def _collect(args: argparse.Namespace, argv: list[str] | None) -> int:
         for start, _stop, path in shards.get(task, []):
             state.done[start] = read_footer(path)
         states[task] = state
-    extra = dict(benchmarks_file=str(benchmarks.path), benchmarks_sha256=benchmarks.sha256,
-                 packages=package_versions(), python=platform.python_version(), command=["gea-collect", *sys.argv[1:]]
-                 if argv is None else ["gea-collect", *argv])
+    extra = dict(benchmarks_file=str(benchmarks.path), benchmarks_sha256=benchmarks.sha256, **provenance(),
+                 command=["gea-collect", *sys.argv[1:]] if argv is None else ["gea-collect", *argv])
     previous = build_manifest(identity, states, previous, extra)
     write_json_atomic(out / MANIFEST, previous)
 
@@ -393,50 +384,15 @@ def _collect(args: argparse.Namespace, argv: list[str] | None) -> int:
     return code
 
 
-def _worker_loop(conn: Any, benchmarks_file: str) -> None:
-    _init_worker(benchmarks_file)
-    try:
-        while True:
-            job = conn.recv()
-            if job is None:
-                break
-            try:
-                conn.send(("done", run_chunk(job)))
-            except Exception:  # noqa: BLE001 - reported to the coordinator, which retries once
-                conn.send(("error", traceback.format_exc(limit=4)))
-    except (EOFError, KeyboardInterrupt):
-        pass
+def _run_pool(workers: int, benchmarks_file: str, states: dict[str, TaskState],
+              pending_jobs: Callable[[], list[ChunkJob]], on_done: Callable[[TaskState, dict[str, Any], float], None],
+              t0: float, log: Callable[..., None]) -> None:
+    """Chunks on a :class:`gea_api.pool.WorkerPool` (a spawned process and a pipe each, so a death is
+    pinned on its chunk). A chunk that failed (its worker died or raised) is rerun one attempt at a
+    time; an attempt that fails twice is recorded as a failed attempt, so the task goes on."""
+    queue: deque[ChunkJob] = deque()
 
-
-@dataclass
-class _Worker:
-    process: Any
-    conn: Any
-    job: ChunkJob | None = None
-    last_task: str | None = None
-
-
-def _run_pool(workers: int, benchmarks_file: str, states: dict[str, TaskState], pending_jobs: Any, on_done: Any,
-              t0: float, log: Any) -> None:
-    """Chunks on spawned worker processes (one pipe each, so a death is pinned on its chunk). A chunk
-    that failed (its worker died or raised) is rerun one attempt at a time; an attempt that fails
-    twice is recorded as a failed attempt, so the task goes on."""
-    from multiprocessing.connection import wait
-
-    ctx = mp.get_context("spawn")
-    queue: list[ChunkJob] = []
-
-    def start() -> _Worker:
-        parent, child = ctx.Pipe()
-        process = ctx.Process(target=_worker_loop, args=(child, benchmarks_file), daemon=True)
-        process.start()
-        child.close()
-        return _Worker(process, parent)
-
-    def failed(worker: _Worker, why: str) -> None:
-        job = worker.job
-        assert job is not None
-        worker.job = None
+    def failed(job: ChunkJob, why: str) -> None:
         state = states[job.task]
         if job.stop - job.start > 1:  # find the attempt that fails: rerun the chunk one attempt at a time
             log(f"gea-collect: {job.task}: attempts {job.start}-{job.stop - 1} failed ({why}); rerunning them singly")
@@ -444,12 +400,12 @@ def _run_pool(workers: int, benchmarks_file: str, states: dict[str, TaskState], 
             singles = [dataclasses.replace(job, start=a, stop=a + 1) for a in range(job.start, job.stop)]
             for single in singles:
                 state.in_flight[single.start] = single.stop
-            queue[:0] = singles
+            queue.extendleft(reversed(singles))
             return
         state.failures[job.start] = state.failures.get(job.start, 0) + 1
         if state.failures[job.start] < 2:
             log(f"gea-collect: {job.task}: attempt {job.start} failed ({why}); retrying")
-            queue.insert(0, job)
+            queue.appendleft(job)
             return
         # Failed twice on its own: a failed attempt like any other, recorded in a shard of its own.
         log(f"gea-collect: {job.task}: attempt {job.start} failed twice ({why}); recorded as failed")
@@ -458,46 +414,19 @@ def _run_pool(workers: int, benchmarks_file: str, states: dict[str, TaskState], 
         record = RecordedEpisode(job.start, seed, None, "", [], [], [], False, error=why)
         on_done(state, write_shard(path, None, [record], job.start, job.stop, task=job.task), t0)
 
-    pool = [start() for _ in range(workers)]
-    try:
-        while True:
-            queue.extend(pending_jobs())
-            for worker in pool:
-                if worker.job is None and queue:
-                    job = next((j for j in queue if j.task == worker.last_task), queue[0])
-                    queue.remove(job)
-                    worker.job, worker.last_task = job, job.task
-                    worker.conn.send(job)
-            busy = [w for w in pool if w.job is not None]
-            if not busy:
-                return
-            ready = wait([w.conn for w in busy] + [w.process.sentinel for w in busy])
-            for index, worker in enumerate(pool):
-                if worker.job is None or not (worker.conn in ready or worker.process.sentinel in ready):
-                    continue
-                message = None
-                try:
-                    if worker.conn.poll():
-                        message = worker.conn.recv()
-                except (EOFError, OSError):
-                    message = None
-                if message is not None and message[0] == "done":
-                    job, worker.job = worker.job, None
-                    on_done(states[job.task], message[1], t0)
-                elif message is not None:
-                    failed(worker, message[1].strip().splitlines()[-1])
-                elif not worker.process.is_alive():
-                    failed(worker, f"worker process died, exit code {worker.process.exitcode}")
-                    worker.conn.close()
-                    pool[index] = start()
-    finally:
-        for worker in pool:
-            with contextlib.suppress(BrokenPipeError, OSError):
-                worker.conn.send(None)
-        for worker in pool:
-            worker.process.join(timeout=10)
-            if worker.process.is_alive():
-                worker.process.kill()
+    def on_event(job: ChunkJob, event: Event) -> None:
+        _, footer = event
+        on_done(states[job.task], footer, t0)
+
+    def on_failed(failure: JobFailed[ChunkJob]) -> None:
+        if failure.events:  # its shard was written before the worker died: nothing is missing
+            return
+        why = (failure.error.strip().splitlines()[-1] if failure.error
+               else f"worker process died, exit code {failure.exitcode}")
+        failed(failure.job, why)
+
+    pool = WorkerPool(workers, functools.partial(ChunkCollector, benchmarks_file))
+    pool.run(queue, lambda job: job.task, on_event, on_failed, refill=pending_jobs)
 
 
 if __name__ == "__main__":
