@@ -3,6 +3,7 @@ their worker process, crash only once, or run slowly (for kill -9 / resume tests
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from pathlib import Path
@@ -98,3 +99,11 @@ class FixtureEnv(GEAEnv):
                 return ACTIONS[env.target]
 
         return Expert()
+
+
+class OtherControlFixtureEnv(FixtureEnv):
+    """The fixture under another control (for the gea-collect resume check): same tasks, other action space."""
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.embodiment = dataclasses.replace(self.embodiment, control="discrete, mirrored")

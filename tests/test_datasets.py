@@ -273,6 +273,28 @@ def test_bad_arguments_and_a_different_dataset_in_out_are_refused(tmp_path, caps
     assert "--episodes must be >= 1" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_a_resume_whose_env_records_another_action_space_is_refused(tmp_path, capsys, workers):
+    # The bug it catches: a ManiSkill collection in pd_joint_delta_pos resumed into a pd_joint_pos
+    # directory (the control mode is the env's default, not a gea-collect argument).
+    from fixture_envs import FIXTURE_YAML
+
+    first, other = tmp_path / "fixture.yaml", tmp_path / "other.yaml"
+    first.write_text(FIXTURE_YAML)
+    other.write_text(FIXTURE_YAML.replace("fixture_envs:FixtureEnv", "fixture_envs:OtherControlFixtureEnv"))
+    out = tmp_path / "d"
+    args = ["--benchmark", "fixture", "--tasks", "fine", "--workers", workers]
+    assert collect(out, "--benchmarks-file", str(first), *args, "--episodes", "2") == 0
+    shards = sorted(out.glob("data/fine/*.parquet"))
+    capsys.readouterr()
+    assert collect(out, "--benchmarks-file", str(other), *args, "--episodes", "4") == 2
+    assert "fine episodes in another action space (control: 'discrete' there, 'discrete, mirrored' now)" \
+        in capsys.readouterr().err
+    assert sorted(out.glob("data/fine/*.parquet")) == shards and read_manifest(out)["tasks"]["fine"]["episodes"] == 2
+    assert collect(out, "--benchmarks-file", str(first), *args, "--episodes", "4") == 0  # the same space resumes
+    assert read_manifest(out)["tasks"]["fine"]["episodes"] == 4
+
+
 def test_python_dash_m_runs_the_collector(tmp_path):
     result = subprocess.run([sys.executable, "-m", "gea_agent.data.collect", "--help"], cwd=REPO, capture_output=True,
                             text=True)

@@ -54,6 +54,14 @@ from gea_envs.core import as_render_size
 from gea_envs.registry import active_benchmarks, register_benchmarks
 
 GENERATOR = "gea-collect/1"
+# Fields of a task's embodiment spec that say what its actions mean: a resumed collection must
+# record actions in the same space (ManiSkill's pd_joint_delta_pos steps must not join a
+# pd_joint_pos dataset). The spec is known once the env is built, so each chunk checks it there.
+ACTION_IDENTITY = ("action_type", "action_dim", "action_low", "action_high", "control")
+
+
+class DatasetMismatch(RuntimeError):
+    """The env would record episodes unlike the ones already in the dataset directory."""
 
 
 @dataclass(frozen=True)
@@ -71,6 +79,11 @@ class ChunkJob:
     max_steps: int | None
     expert: str
     benchmarks_file: str
+    action_identity: dict[str, Any] | None = None  # ACTION_IDENTITY of the task's recorded spec, if any
+
+
+def action_identity(spec: dict[str, Any]) -> dict[str, Any]:
+    return {key: spec.get(key) for key in ACTION_IDENTITY}
 
 
 # -- inside a worker ---------------------------------------------------------------------------
@@ -119,7 +132,7 @@ def make_expert_for(env: Any, expert: str) -> Any:
 
 def _env_key(job: ChunkJob) -> str:
     env_id = load_benchmarks(job.benchmarks_file).benchmark(job.benchmark).env_id(job.task)
-    return f"{env_id}@{job.split}@{job.render_size}@{job.expert}"
+    return f"{env_id}@{job.split}@{job.render_size}@{job.expert}@{job.benchmarks_file}"
 
 
 def _env_for(job: ChunkJob) -> tuple[Any, Any]:
@@ -165,6 +178,13 @@ def run_chunk(job: ChunkJob) -> dict[str, Any]:
     from gea_envs import spec_of
 
     env, expert = _env_for(job)
+    if job.action_identity is not None:
+        now = action_identity(spec_of(env).to_dict())
+        if now != job.action_identity:
+            changed = ", ".join(f"{k}: {job.action_identity[k]!r} there, {now[k]!r} now"
+                                for k in ACTION_IDENTITY if now[k] != job.action_identity[k])
+            raise DatasetMismatch(f"{job.out_dir} holds {job.task} episodes in another action space ({changed}); "
+                                  "use another --out")
     attempts = []
     for attempt in range(job.start, job.stop):
         seed = episode_seed(job.run_seed, job.benchmark, job.task, attempt)
@@ -181,14 +201,20 @@ def run_chunk(job: ChunkJob) -> dict[str, Any]:
 
 class ChunkCollector:
     """A pool worker's :class:`gea_api.pool.JobRunner`: each chunk job ends as one ``("shard", footer)``
-    event (its shard is written)."""
+    event (its shard is written), or ``("mismatch", message)`` when the env's action space is not
+    the dataset's (no retry can help: the coordinator stops)."""
 
     def __init__(self, benchmarks_file: str):
         os.environ.setdefault("MUJOCO_GL", "egl")
         register_benchmarks(benchmarks_file)  # a spawned worker registers the coordinator's file, given explicitly
 
     def run(self, job: ChunkJob) -> Iterator[Event]:
-        yield ("shard", run_chunk(job))
+        try:
+            footer = run_chunk(job)
+        except DatasetMismatch as err:
+            yield ("mismatch", str(err))
+            return
+        yield ("shard", footer)
 
     def close(self) -> None:
         _ENVS.close()
@@ -342,8 +368,10 @@ def _collect(args: argparse.Namespace, argv: list[str] | None) -> int:
     write_json_atomic(out / MANIFEST, previous)
 
     def job_for(state: TaskState, start: int, stop: int) -> ChunkJob:
+        recorded = next((f["spec"] for f in state.done.values() if f["spec"]), None)
         return ChunkJob(bench.key, state.task, args.split, start, stop, args.seed, str(out), render_size,
-                        args.max_steps, args.expert, str(benchmarks.path))
+                        args.max_steps, args.expert, str(benchmarks.path),
+                        None if recorded is None else action_identity(recorded))
 
     def on_done(state: TaskState, footer: dict[str, Any], t0: float) -> None:
         state.in_flight.pop(footer["start"], None)
@@ -366,12 +394,16 @@ def _collect(args: argparse.Namespace, argv: list[str] | None) -> int:
         return jobs
 
     t0 = time.perf_counter()
-    if args.workers == 1:
-        while jobs := pending_jobs():
-            for job in jobs:
-                on_done(states[job.task], run_chunk(job), t0)
-    else:
-        _run_pool(args.workers, str(benchmarks.path), states, pending_jobs, on_done, t0, log)
+    try:
+        if args.workers == 1:
+            while jobs := pending_jobs():
+                for job in jobs:
+                    on_done(states[job.task], run_chunk(job), t0)
+        else:
+            _run_pool(args.workers, str(benchmarks.path), states, pending_jobs, on_done, t0, log)
+    except DatasetMismatch as err:
+        print(f"gea-collect: {err}", file=sys.stderr)
+        return 2
     code = 0
     for state in states.values():
         info = previous["tasks"][state.task]
@@ -415,8 +447,10 @@ def _run_pool(workers: int, benchmarks_file: str, states: dict[str, TaskState],
         on_done(state, write_shard(path, None, [record], job.start, job.stop, task=job.task), t0)
 
     def on_event(job: ChunkJob, event: Event) -> None:
-        _, footer = event
-        on_done(states[job.task], footer, t0)
+        kind, payload = event
+        if kind == "mismatch":
+            raise DatasetMismatch(payload)
+        on_done(states[job.task], payload, t0)
 
     def on_failed(failure: JobFailed[ChunkJob]) -> None:
         if failure.events:  # its shard was written before the worker died: nothing is missing
