@@ -44,7 +44,6 @@ import mani_skill.envs  # noqa: E402,F401  (registers the ManiSkill task ids)
 
 PLAN_CONTROL_MODE = "pd_joint_pos"  # what the motion-planning solutions drive (see the module docstring)
 CONTROL_MODES = ("pd_joint_delta_pos", "pd_joint_pos")  # the first is the default
-CONTROL_MODE = PLAN_CONTROL_MODE  # the name benchmarks/maniskill_throughput.py's raw side imports
 CAMERA = "base_camera"
 ARM_RADIANS = 4.0  # joint angle of an arm action of 1.0 (see JointScale)
 # Largest simulator-state gap between the planning copy and the env at reset still called equal.
