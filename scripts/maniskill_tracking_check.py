@@ -1,13 +1,20 @@
 """State-only check of the ManiSkill plan-tracking expert (no rendering, so ~10x faster than the gea env).
 
-For each test-split episode: plan with ManiSkill's motion-planning solution on a ``pd_joint_pos``
-copy (as ``MotionPlanningExpert`` does), then drive a second, ``pd_joint_delta_pos`` copy with the
-tracking action (planned target - joint position) / 0.1 rad, clipped, and report the plan's and
-the tracked episode's success step and the number of clipped steps.
+For each episode: plan with ManiSkill's motion-planning solution on a ``pd_joint_pos`` copy (as
+``MotionPlanningExpert`` does), then drive a second, ``pd_joint_delta_pos`` copy with the tracking
+action (planned target - joint position) / 0.1 rad, clipped, and report the plan's and the tracked
+episode's success step and the number of clipped steps.
+
+``--tokenizer DIR`` also drives the plan a second time with every action passed through the action
+tokenizer (``decode(encode(action))``, as ``benchmarks/tokenizer_closed_loop.py`` does on the
+rendering env), and reports both. ``--seeds closed-loop`` uses that benchmark's episodes
+(``episode_seed(0, "maniskill", task, i)`` in the split's seed range) instead of the split's first
+seeds.
 
 Usage::
 
-    OMP_NUM_THREADS=1 python scripts/maniskill_tracking_check.py PickCube 3 [--max-steps 200]
+    OMP_NUM_THREADS=1 python scripts/maniskill_tracking_check.py PickCube 3 [--max-steps 200] \\
+        [--tokenizer runs/tokenizer/continuous-small] [--seeds closed-loop] [--split test]
 """
 
 from __future__ import annotations
@@ -16,36 +23,51 @@ import argparse
 import sys
 import time
 import warnings
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 import gea_envs
+from gea_api.seeding import episode_seed
 from gea_envs.domains import maniskill as ms
 
+Transform = Callable[[np.ndarray], np.ndarray]
 
-def track_episode(task: str, sim_seed: int, planner: ms._ActionRecorder, solve: Any, sim: Any, max_steps: int) -> dict:
+
+def plan_episode(task: str, sim_seed: int, planner: ms._ActionRecorder, solve: Any) -> list[np.ndarray]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
             solve(planner, seed=sim_seed, debug=False, vis=False)
         except Exception as err:  # noqa: BLE001 (the planner raises bare errors; the episode then fails)
             print(f"{task} {sim_seed}: planning failed: {err}", file=sys.stderr)
-    plan = planner.actions or [np.append(planner.unwrapped.agent.robot.get_qpos()[0, :7].cpu().numpy(), 1.0)]
+    return planner.actions or [np.append(planner.unwrapped.agent.robot.get_qpos()[0, :7].cpu().numpy(), 1.0)]
+
+
+def track_plan(plan: list[np.ndarray], sim_seed: int, sim: Any, max_steps: int, planned_start: np.ndarray,
+               transform: Transform | None = None) -> dict[str, Any]:
+    """Success step (None: none within ``max_steps``), clipped steps, the start state's gap to the
+    planning copy's and the largest action change ``transform`` made (the tokenizer's error)."""
     sim.reset(seed=sim_seed)
-    gap = float(np.abs(ms.sim_state(sim) - planner.initial_state).max())
+    gap = float(np.abs(ms.sim_state(sim) - planned_start).max())
     step_size = ms.arm_step_size(sim)
-    success, clipped = None, 0
+    success, clipped, worst = None, 0, 0.0
     for step in range(max_steps):
         target = plan[min(step, len(plan) - 1)]
         raw = (target[:7] - sim.agent.robot.get_qpos()[0, :7].cpu().numpy()) / step_size
         clipped += bool(np.any(np.abs(raw) > 1))
-        _, _, _, _, info = sim.step(np.append(np.clip(raw, -1, 1), target[7]).astype(np.float32))
+        action = np.append(np.clip(raw, -1, 1), target[7]).astype(np.float32)
+        if transform is not None:
+            sent = transform(action)
+            worst = max(worst, float(np.abs(sent - action).max()))
+            action = sent
+        _, _, _, _, info = sim.step(action)
         if bool(info["success"]):
             success = step + 1
             break
-    return dict(start_gap=gap, plan_success=planner.first_success, tracked_success=success, clipped=clipped)
+    return dict(success=success, clipped=clipped, start_gap=gap, max_abs_change=round(worst, 4))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -53,20 +75,44 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("task", choices=sorted(ms.TASKS))
     parser.add_argument("episodes", type=int)
     parser.add_argument("--max-steps", type=int, default=200)
+    parser.add_argument("--split", default="test")
+    parser.add_argument("--seeds", choices=("first", "closed-loop"), default="first",
+                        help="the split's first seeds, or tokenizer_closed_loop.py's episodes (default first)")
+    parser.add_argument("--tokenizer", help="also run every action through this action tokenizer")
     args = parser.parse_args(argv)
     task = ms.TASKS[args.task]
     solve = ms.load_solution(task.solution)
     planner = ms._ActionRecorder(ms.make_maniskill_sim(task.env_id, "state"))
     sim = gym.make(task.env_id, obs_mode="state", control_mode="pd_joint_delta_pos", sim_backend="cpu",
                    reconfiguration_freq=1).unwrapped
-    start = gea_envs.benchmark_config("maniskill").splits["test"].start
-    tracked = 0
+    seeds = gea_envs.benchmark_config("maniskill").splits[args.split]
+    transform: Transform | None = None
+    if args.tokenizer:
+        import torch
+
+        from gea_agent.tokenizer import ActionTokenizer
+
+        torch.set_num_threads(1)
+        tokenizer = ActionTokenizer.load(args.tokenizer)
+        transform = lambda a: tokenizer.decode(tokenizer.encode(a, "maniskill"), "maniskill")  # noqa: E731
+    runs: dict[str, Transform | None] = {"tracked": None} if transform is None else {"tracked": None,
+                                                                                      "tokenized": transform}
+    wins = dict.fromkeys(runs, 0)
     for index in range(args.episodes):
         began = time.perf_counter()
-        out = track_episode(args.task, start + index, planner, solve, sim, args.max_steps)
-        tracked += out["tracked_success"] is not None
-        print(f"{args.task} test seed {index}: {out} ({time.perf_counter() - began:.1f} s)", flush=True)
-    print(f"{args.task}: tracked expert {tracked}/{args.episodes}")
+        if args.seeds == "first":
+            sim_seed = seeds.start + index
+        else:
+            sim_seed = seeds.start + episode_seed(0, "maniskill", args.task, index) % (seeds.stop - seeds.start)
+        plan = plan_episode(args.task, sim_seed, planner, solve)
+        out: dict[str, Any] = dict(plan_success=planner.first_success)
+        for name, fn in runs.items():
+            result = track_plan(plan, sim_seed, sim, args.max_steps, planner.initial_state, fn)
+            wins[name] += result["success"] is not None
+            out[name] = result
+        print(f"{args.task} {args.split} episode {index} (sim seed {sim_seed}): {out} "
+              f"({time.perf_counter() - began:.1f} s)", flush=True)
+    print(f"{args.task}: " + ", ".join(f"{name} {wins[name]}/{args.episodes}" for name in runs))
     return 0
 
 

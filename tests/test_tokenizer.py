@@ -208,3 +208,36 @@ def test_tokenized_expert_actions_still_solve_metaworld_tasks(tmp_path):
     result = closed_loop(ActionTokenizer.load(tmp_path / "tok"), "metaworld", tasks, episodes=3, split="test")
     raw, tokenized = result["raw"]["success_rate"], result["tokenized"]["success_rate"]
     assert raw >= 0.9 and tokenized >= raw - 0.1, result
+
+
+def test_augment_noise_perturbs_half_the_rows_on_real_dims_only_within_the_range():
+    from gea_agent.tokenizer.train import augment
+
+    x = np.zeros((4000, 8), np.float32)
+    x[:, 0] = 0.99
+    mask = np.zeros_like(x)
+    mask[:, :5] = 1.0
+    out = augment(x, mask, 0.1, "minmax", np.random.default_rng(0))
+    changed = np.any(out != x, axis=1)
+    assert 0.45 < changed.mean() < 0.55
+    assert np.all(out[:, 5:] == 0) and out.max() <= 1.0 and np.isclose(out[changed, 1].std(), 0.1, rtol=0.1)
+    assert np.abs(augment(x, mask, 0.1, "zscore", np.random.default_rng(0))).max() > 1.0  # no clip for z-scores
+    with pytest.raises(ValueError, match="augment_noise must be >= 0"):
+        TINY.with_(augment_noise=-0.1)
+
+
+def test_augment_noise_makes_actions_off_the_training_data_reconstruct_better():
+    # The closed-loop failure it addresses (docs/tokenizer.md): from few episodes, a tokenizer fitted
+    # to the expert's actions alone decodes the corrections a closed loop needs (actions near, not on,
+    # them) worse; ManiSkill tokenized StackCube 1/6 -> 5/6 with noise.
+    data = {"arm7": ActionData("arm7", structured_actions(300, 7, 2), structured_actions(500, 7, 3), (3, 5))}
+    config = TINY.with_(codebook_size=256, hidden_dim=128, updates=400)
+    errors = {}
+    for noise in (0.0, 0.1):
+        tokenizer, _ = train(data, config.with_(augment_noise=noise), seed=0, log_every=400, log=lambda m: None)
+        stats = tokenizer.stats["arm7"]
+        base = stats.normalize(data["arm7"].heldout)
+        off = np.clip(base + np.random.default_rng(5).standard_normal(base.shape).astype(np.float32) * 0.1, -1, 1)
+        decoded = stats.normalize(tokenizer.reconstruct(stats.unnormalize(off), "arm7"))
+        errors[noise] = float(np.mean((decoded - off) ** 2))
+    assert errors[0.1] < 0.8 * errors[0.0], errors

@@ -41,6 +41,10 @@ class TokenizerConfig:
     warmup_fraction: float = 0.1
     normalization: Normalization = "minmax"  # per dataset and dimension, to [-1, 1] (ours)
     balance: Literal["dataset", "action"] = "dataset"  # batches: datasets equally, or actions equally
+    # Gaussian noise (std, normalised units) added to a random half of each batch's actions, input
+    # and target alike (ours): the codes then also cover the neighbourhood of the expert's actions,
+    # which a closed loop visits once a reconstruction error moves the state off the expert's path.
+    augment_noise: float = 0.0
     token_base: int = 30_000
     token_layout: TokenLayout = "shared"  # paper: both codebooks share tokens base .. base + 511
 
@@ -49,6 +53,8 @@ class TokenizerConfig:
             raise ValueError(f"token_layout must be 'shared' or 'per_codebook', got {self.token_layout!r}")
         if self.normalization not in ("minmax", "zscore"):
             raise ValueError(f"normalization must be 'minmax' or 'zscore', got {self.normalization!r}")
+        if self.augment_noise < 0:
+            raise ValueError(f"augment_noise must be >= 0, got {self.augment_noise}")
         if self.num_layers < 1 or self.num_codebooks < 1 or self.codebook_size < 2:
             raise ValueError("num_layers, num_codebooks >= 1 and codebook_size >= 2 required")
 

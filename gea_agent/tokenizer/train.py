@@ -96,6 +96,15 @@ def _group_by_dataset(by_task: dict[tuple[str, str], dict[str, list[np.ndarray]]
     return parts
 
 
+def augment(x: np.ndarray, mask: np.ndarray, noise: float, normalization: str, rng: np.random.Generator) -> np.ndarray:
+    """``x`` with Gaussian noise (std ``noise``) on the real dims of a random half of its rows;
+    clipped to [-1, 1] under minmax normalisation (the range decoding clips to)."""
+    noisy = rng.random(len(x)) < 0.5
+    out = x.copy()
+    out[noisy] += (rng.standard_normal(x[noisy].shape) * noise).astype(np.float32) * mask[noisy]
+    return np.clip(out, -1.0, 1.0) if normalization == "minmax" else out
+
+
 def lr_factor(step: int, total: int, warmup_fraction: float) -> float:
     """Linear warm-up over the first ``warmup_fraction`` of updates, then cosine decay to 0."""
     warmup = max(1, int(round(total * warmup_fraction)))
@@ -164,7 +173,10 @@ def train(data: dict[str, ActionData], config: TokenizerConfig, seed: int = 0, l
             rows = rng.integers(len(x), size=int((which == k).sum()))
             xs.append(x[rows])
             masks.append(mask[rows])
-        return torch.from_numpy(np.concatenate(xs)), torch.from_numpy(np.concatenate(masks))
+        x, mask = np.concatenate(xs), np.concatenate(masks)
+        if config.augment_noise > 0:
+            x = augment(x, mask, config.augment_noise, config.normalization, rng)
+        return torch.from_numpy(x), torch.from_numpy(mask)
 
     start = time.perf_counter()
     model.train()
@@ -214,6 +226,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--updates", type=int, help="override the config's number of updates")
     parser.add_argument("--batch-size", type=int, help="override the config's batch size")
     parser.add_argument("--lr", type=float, help="override the config's learning rate")
+    parser.add_argument("--augment-noise", type=float,
+                        help="override the config's augment_noise (normalised std on half of each batch)")
     parser.add_argument("--max-action-dim", type=int, help="pad actions to this many dims (default: config/data)")
     parser.add_argument("--val-fraction", type=float, default=0.1, help="held-out share of episodes (default 0.1)")
     parser.add_argument("--seed", type=int, default=0)
@@ -223,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads))
     torch.set_num_threads(args.threads)
     config = get_config(args.config).with_(updates=args.updates, batch_size=args.batch_size, lr=args.lr,
-                                           max_action_dim=args.max_action_dim)
+                                           max_action_dim=args.max_action_dim, augment_noise=args.augment_noise)
     data = load_actions(args.data, args.val_fraction)
     for name, item in data.items():
         print(f"{name}: {len(item.train)} train / {len(item.heldout)} held-out actions "
