@@ -6,19 +6,31 @@ action per env per step (LoRA attached, as in ``gea-rl``). The two modes alterna
 reports the median of its rounds. The model is a random ``--backbone`` (speed does not depend on
 the weights) or ``--checkpoint``. ``--env-workers N`` times a third mode: the prefix-cached actor
 with its envs in N worker processes (``gea-rl --env-workers``; its own copy of the envs).
+``--breakdown`` also prints where a step's time goes in each mode (wall-clock timers around the
+env step, frame preprocessing, vision tower, LLaVA forwards, prompt prefix and decoding).
+
+The prefix-cached mode is gea-rl's actor as gea-rl builds it (``record_logits=False``): prompt KV
+cache, each frame through the vision tower once, LoRA folded into the weights while acting, and
+the action trie decoded from the window's one forward. The re-encoding mode is the reference
+(the policy before the prefix cache): prompt and window re-encoded with every frame, one forward
+per action token.
 
 Usage:
     python benchmarks/gea_rollout_speed.py                        # tiny backbone, batch 8, 1 thread
     python benchmarks/gea_rollout_speed.py --backbone small --rounds 5
     python benchmarks/gea_rollout_speed.py --env gea/LangR-train-v0 --env-workers 2
+    python benchmarks/gea_rollout_speed.py --rounds 5 --breakdown
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
+import functools
 import statistics
 import sys
 import time
+from typing import Any
 
 import torch
 
@@ -27,6 +39,48 @@ from gea_agent.mllm.prompt import prompt_text
 from gea_agent.mllm.text import train_bpe_tokenizer
 from gea_agent.rl.actor import GEAActorCritic
 from gea_agent.rl.envs import EnvPool, ProcessEnvPool
+
+
+class StepTimer:
+    """Wall-clock seconds spent in wrapped callables (instance attributes), summed per label until :meth:`reset`."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = collections.defaultdict(float)
+
+    def wrap(self, owner: Any, name: str, label: str) -> None:
+        inner = getattr(owner, name)
+
+        @functools.wraps(inner)
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            started = time.perf_counter()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                self.seconds[label] += time.perf_counter() - started
+
+        setattr(owner, name, timed)
+
+    def reset(self) -> None:
+        self.seconds.clear()
+
+
+BREAKDOWN = ("env step + reset", "frame preprocessing (model.pixels: resize, normalise)",
+             "vision tower", "LLaVA forwards (incl. the vision tower when given pixels)", "prompt prefix (per episode)",
+             "decoding (reference: incl. its per-token forwards)", "actor.act")
+
+
+def add_timers(timer: StepTimer, actor: GEAActorCritic, pool: EnvPool) -> None:
+    core = actor.model.backbone.model
+    timer.wrap(pool, "step", BREAKDOWN[0])
+    timer.wrap(pool, "reset", BREAKDOWN[0])
+    timer.wrap(actor.model, "pixels", BREAKDOWN[1])
+    timer.wrap(core.vision_tower, "forward", BREAKDOWN[2])
+    timer.wrap(core, "forward", BREAKDOWN[3])
+    timer.wrap(actor, "_prefix", BREAKDOWN[4])
+    for name in ("_decode_tree", "_decode_fast", "_decode_reference"):
+        if hasattr(actor, name):  # (the actor of before this benchmark's 2x had its decoding inside act)
+            timer.wrap(actor, name, BREAKDOWN[5])
+    timer.wrap(actor, "act", BREAKDOWN[6])
 
 
 class Rollout:
@@ -70,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--render-size", type=int, default=None, help="default: the env's")
     parser.add_argument("--env-workers", type=int, default=0, help="also time the envs in N worker processes")
+    parser.add_argument("--breakdown", action="store_true", help="time the parts of a step in each in-process mode")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
 
@@ -81,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
         corpus = [prompt_text(spec, "go to the red ball"), *spec.text_actions]
         model = GEAModel.build(GEAModel.build_config(args.backbone), train_bpe_tokenizer(corpus, 400),
                                check_texts=corpus)
-    actor = GEAActorCritic(model, num_tasks=1, lora_r=8, lora_alpha=16, lora_dropout=0.0, value_hidden=64).eval()
+    actor = GEAActorCritic(model, num_tasks=1, lora_r=8, lora_alpha=16, lora_dropout=0.0, value_hidden=64,
+                           record_logits=False).eval()  # as gea-rl builds it
     # Both in-process modes share the envs (as before); the worker mode has its own copies.
     in_process = Rollout(actor, local, 0)
     modes = {"prefix cache": (in_process, True), "re-encoding": (in_process, False)}
@@ -90,10 +146,16 @@ def main(argv: list[str] | None = None) -> int:
         modes[f"{args.env_workers} env workers"] = (Rollout(actor, workers, args.batch), True)
     for rollout, cached in modes.values():
         rollout.run(1, cached)  # warm-up (allocations, first prompt caches)
+    timer = StepTimer()
+    if args.breakdown:
+        add_timers(timer, actor, local)
     rates: dict[str, list[float]] = {name: [] for name in modes}
+    parts: dict[str, list[dict[str, float]]] = {name: [] for name in modes}
     for _ in range(args.rounds):
         for name, (rollout, cached) in modes.items():
+            timer.reset()
             rates[name].append(rollout.run(args.steps, cached))
+            parts[name].append({**timer.seconds, "total": args.steps * args.batch / rates[name][-1]})
     median = {name: statistics.median(r) for name, r in rates.items()}
     prompt = len(actor.slots[0].prompt_ids)
     window = model.config.context * model.config.backbone.tokens_per_frame
@@ -103,6 +165,14 @@ def main(argv: list[str] | None = None) -> int:
     for name, rate in median.items():
         print(f"{name + ':':18s} {rate:7.1f} env steps/s  (rounds: {', '.join(f'{r:.1f}' for r in rates[name])})")
     print(f"speed-up of the prefix cache: {median['prefix cache'] / median['re-encoding']:.2f}x")
+    if args.breakdown:
+        print(f"ms per step of {args.batch} envs (median over rounds; nested: the vision tower is inside the LLaVA "
+              "forward in re-encoding, the forwards inside actor.act):")
+        names = ["prefix cache", "re-encoding"]
+        print(f"  {'':58s}" + "".join(f"{n:>14s}" for n in names))
+        for label in (*BREAKDOWN, "total"):
+            cells = [1000 * statistics.median(r.get(label, 0.0) for r in parts[n]) / args.steps for n in names]
+            print(f"  {label:58s}" + "".join(f"{c:14.2f}" for c in cells))
     if args.env_workers:
         worker_rate = median[f"{args.env_workers} env workers"]
         print(f"env workers vs in process (both prefix-cached): {worker_rate / median['prefix cache']:.2f}x")

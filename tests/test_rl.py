@@ -235,6 +235,43 @@ def test_prefix_cached_rollout_equals_re_encoding_and_the_leaderboard_policy(che
         assert torch.allclose(cached.log_probs, plain.log_probs, atol=1e-4)
 
 
+
+@pytest.mark.parametrize("actions", ["babyai", "procgen"])
+def test_gea_rl_rollout_samples_as_the_re_encoding_one_with_folded_lora_and_no_forced_token_logits(
+        checkpoint, babyai_spec, actions):
+    # gea-rl's settings (record_logits off): the window's forward reads only the action tree's prefixes
+    # with a choice at or after them, forced tokens get no logits (Procgen's set has forced tokens
+    # before a choice); acting folds LoRA into the weights (perturbed here, so that it matters);
+    # sampling, so the per-env generators must stay in step.
+    import dataclasses
+
+    from peft.tuners.lora import LoraLayer
+
+    from gea_agent.rl.actor import ActionTree
+
+    if actions == "procgen":
+        babyai_spec = dataclasses.replace(babyai_spec, task="procgen-actions", text_actions=PROCGEN_ACTIONS)
+    actor = make_actor(checkpoint, record_logits=False)
+    perturb_lora(actor)
+    trained = actor.trainable_state()
+    lora_layers = sum(isinstance(m, LoraLayer) for m in actor.model.modules())
+    trie = actor.constraint(babyai_spec)
+    assert 0 < len(actor.tree(trie).prefixes) < len(ActionTree.build(trie).prefixes)
+    instructions = ["go to the red ball", "go to the red ball, please, the one behind the green door"]
+    for slot, text in enumerate(instructions):
+        actor.start(slot, babyai_spec, text, task=0, seed=slot)
+        actor.start(slot + 10, babyai_spec, text, task=0, seed=slot)
+    for k in range(8):  # the window grows, then rolls
+        batch = frames(2, 20 + k)
+        fast = actor.act([0, 1], batch)
+        assert actor.last_logits == []
+        plain = actor.act([10, 11], batch, prefix_cache=False)
+        assert fast.actions == plain.actions
+        for x, y in ((fast.log_probs, plain.log_probs), (fast.entropies, plain.entropies), (fast.values, plain.values)):
+            assert torch.allclose(x, y, atol=1e-4)
+    assert all(torch.equal(v, actor.trainable_state()[k]) for k, v in trained.items())  # live weights untouched
+    assert sum(isinstance(m, LoraLayer) for m in actor.model.modules()) == lora_layers  # the adapters are back
+
 # -- the trainer ----------------------------------------------------------------------------------------------
 def rl_config(checkpoint: Path, out: Path, **changes) -> RLConfig:
     settings = dict(init=str(checkpoint), out=str(out), env_ids=[f"gea/BabyAI-{LEVEL}-v0"], envs_per_task=2,

@@ -18,6 +18,13 @@
   Rows of different prompt and window lengths are laid out ``[pad | prompt | pad | window]`` with
   the attention mask zero on pads and positions counted over real tokens, which is exactly what
   the left-padded full re-encoding computes (a test checks the logits within 1e-4).
+  The prefix-cached mode (gea-rl's) also: runs the vision tower once per frame (a frame's visual
+  tokens are kept while a window holds it: the vision side is frozen), acts with LoRA folded
+  into the LLM's weights (no dropout, no gradients: one matmul per projection instead of three),
+  and decodes with no forward after the window's: the action trie's prefixes are appended to the
+  window as a tree (:class:`ActionTree`), so one forward gives every decoding step's logits;
+  sampling runs over the batch at once with each env's generator drawing as the re-encoding
+  mode's does. The re-encoding mode (``prefix_cache=False``) is the reference, unchanged.
 * **Scoring** (:meth:`GEAActorCritic.evaluate`): one teacher-forced forward of ``context + action``
   with gradients, the same masks, so the PPO ratio compares like with like.
 """
@@ -25,7 +32,8 @@
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -43,6 +51,7 @@ from gea_envs.core import Action, EmbodimentSpec
 
 LORA_TARGET = r".*language_model.*\.(q_proj|k_proj|v_proj|o_proj|gate_proj|up_proj|down_proj)"
 MAX_ACTION_TOKENS = 64
+MAX_TREE_TOKENS = 64  # an action set with more decoding prefixes than this is decoded token by token instead
 
 
 def add_lora(model: GEAModel, r: int, alpha: int, dropout: float, target: str = LORA_TARGET) -> Any:
@@ -113,10 +122,72 @@ class StepOutput:
     values: torch.Tensor  # (B,) unnormalised (PopArt statistics of now)
 
 
+@dataclass(frozen=True)
+class DecodeNode:
+    """One constraint node as the fast decoder reads it: its valid next ids, their vocab mask, whether it ends."""
+
+    allowed: torch.Tensor  # sorted long ids
+    valid: torch.Tensor  # (vocab,) bool, True on ``allowed``
+    complete: bool
+
+
+@dataclass(frozen=True)
+class ActionTree:
+    """Every prefix a constrained decode can continue from, as tokens the window's forward reads at once.
+
+    A valid action set is a small trie (BabyAI: 7 actions, 10 prefixes that are not yet an action).
+    Appending each such prefix's last token after the window, at its depth's position and attending
+    to the context and its own earlier tokens only (tree attention), gives in the one forward the
+    logits the token-by-token decoder gets from one forward per token: the same tokens at the same
+    positions reading the same keys.
+    """
+
+    prefixes: tuple[tuple[int, ...], ...]  # parents before children
+    tokens: torch.Tensor  # (T,) each prefix's last id
+    depths: torch.Tensor  # (T,) each prefix's length
+    ancestry: torch.Tensor  # (T, T) bool: [i, j] when prefix j begins prefix i (i itself included)
+    column: dict[tuple[int, ...], int]  # prefix -> its logits' column in the forward: () -> 0, prefixes[i] -> i + 1
+
+    @classmethod
+    def build(cls, constraint: TokenTrie | ContinuousConstraint, forced: bool = True,
+              limit: int = MAX_TREE_TOKENS) -> ActionTree | None:
+        """The tree of ``constraint``, or None when it has more than ``limit`` prefixes (e.g. continuous actions).
+
+        ``forced=False`` leaves out the prefixes with one valid next id and no choice after them (BabyAI:
+        all but "turn"): a forced token's log-prob is 0 and its entropy 0 whatever its logit, so only
+        the record of every step's logits (:attr:`GEAActorCritic.last_logits`) needs them.
+        """
+        prefixes: list[tuple[int, ...]] = []
+        frontier: deque[tuple[int, ...]] = deque([()] if not constraint.is_complete([]) else [])
+        while frontier:
+            prefix = frontier.popleft()
+            for token in sorted(constraint.allowed_next(list(prefix))):
+                child = (*prefix, token)
+                if not constraint.is_complete(list(child)):  # decoding goes on from it (the decoders stop on complete)
+                    prefixes.append(child)
+                    if len(prefixes) > limit:
+                        return None
+                    frontier.append(child)
+        if not forced:  # keep a prefix with a choice at it or after it (its tokens are a chosen row's context)
+            needed = {q for q in prefixes if len(constraint.allowed_next(list(q))) > 1}
+            for q in reversed(prefixes):
+                if q in needed and len(q) > 1:
+                    needed.add(q[:-1])
+            prefixes = [q for q in prefixes if q in needed]
+        index = {prefix: k for k, prefix in enumerate(prefixes)}
+        ancestry = torch.zeros(len(prefixes), len(prefixes), dtype=torch.bool)
+        for k, prefix in enumerate(prefixes):
+            for depth in range(1, len(prefix) + 1):
+                ancestry[k, index[prefix[:depth]]] = True
+        return cls(tuple(prefixes), torch.tensor([q[-1] for q in prefixes], dtype=torch.long),
+                   torch.tensor([len(q) for q in prefixes], dtype=torch.long), ancestry,
+                   {(): 0, **{prefix: k + 1 for k, prefix in enumerate(prefixes)}})
+
+
 class GEAActorCritic(nn.Module):
     def __init__(self, model: GEAModel, num_tasks: int, lora_r: int = 128, lora_alpha: int = 32,
                  lora_dropout: float = 0.1, lora_target: str = LORA_TARGET, value_hidden: int = 2048,
-                 value_layers: int = 4, state_dim: int = 0, popart_beta: float = 0.01):
+                 value_layers: int = 4, state_dim: int = 0, popart_beta: float = 0.01, record_logits: bool = True):
         super().__init__()
         if value_layers < 2:
             raise ValueError(f"the value MLP needs >= 2 layers (hidden + PopArt output), got {value_layers}")
@@ -136,7 +207,19 @@ class GEAActorCritic(nn.Module):
         model.backbone.model.vision_tower.register_forward_hook(self._record_vision)
         self._constraints: dict[tuple[str, str], TokenTrie | ContinuousConstraint] = {}
         self._masks: dict[tuple[int, tuple[int, ...]], torch.Tensor] = {}
+        self._nodes: dict[tuple[int, tuple[int, ...]], DecodeNode] = {}
+        self._stacked_trees: tuple[tuple[tuple[int, ...], int], tuple[torch.Tensor, ...]] | None = None
+        self._trees: dict[tuple[int, bool], tuple[TokenTrie | ContinuousConstraint, ActionTree | None]] = {}
+        # Pooled visual tokens and vision mean of each frame in a window, keyed by the pixel tensor's id
+        # (the tensor is kept beside them, so an id reused by a new tensor is a miss, not a wrong hit).
+        self._frame_cache: dict[int, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
+        self._lora: tuple[list[tuple[nn.Module, str, nn.Module]], list[nn.Parameter]] | None = None
+        self._folded: tuple[tuple[int, ...], list[tuple[nn.Module, str, nn.Module, nn.Linear]]] | None = None
+        self._stacked_prefix: tuple[tuple[int, ...], list[tuple[torch.Tensor, torch.Tensor]]] | None = None
         self.last_logits: list[torch.Tensor] = []  # each decoded token's logits restricted to the valid ids
+        # Whether the prefix-cached decoders fill last_logits for every step (for checks). Off, the tree
+        # decoder does not compute forced tokens' logits (gea-rl and the benchmark turn it off).
+        self.record_logits = record_logits
 
     def train(self, mode: bool = True) -> GEAActorCritic:
         """Train mode for what trains (LoRA dropout, the value MLP); the frozen GEA model stays in eval mode.
@@ -193,6 +276,28 @@ class GEAActorCritic(nn.Module):
             self._masks[key] = torch.tensor(ids, dtype=torch.long)
         return self._masks[key]
 
+    def node(self, constraint: TokenTrie | ContinuousConstraint, prefix: Sequence[int]) -> DecodeNode:
+        """The fast decoder's view of ``constraint`` after ``prefix`` (cached per constraint and prefix).
+
+        A continuous action's node depends on the prefix's length only (the decoders draw valid ids), so it
+        is cached by length: keyed by the ids, every sampled action would add entries for the run's life.
+        """
+        key = (id(constraint), len(prefix) if isinstance(constraint, ContinuousConstraint) else tuple(prefix))
+        if key not in self._nodes:
+            complete = constraint.is_complete(list(prefix))  # decoding stops there (as the reference's does)
+            allowed = torch.empty(0, dtype=torch.long) if complete else self.allowed(constraint, prefix)
+            valid = torch.zeros(self.backbone.lm_head.out_features, dtype=torch.bool)
+            valid[allowed] = True
+            self._nodes[key] = DecodeNode(allowed, valid, complete)
+        return self._nodes[key]
+
+    def tree(self, constraint: TokenTrie | ContinuousConstraint) -> ActionTree | None:
+        """``constraint``'s :class:`ActionTree` (None: too many prefixes), built once per constraint."""
+        key = (id(constraint), self.record_logits)
+        if self._trees.get(key, (None,))[0] is not constraint:
+            self._trees[key] = (constraint, ActionTree.build(constraint, forced=self.record_logits))
+        return self._trees[key][1]
+
     def value_features(self, frame_means: torch.Tensor, hidden: torch.Tensor,
                        states: torch.Tensor | None) -> torch.Tensor:
         parts = [frame_means.float(), hidden.detach().float()]
@@ -226,9 +331,110 @@ class GEAActorCritic(nn.Module):
         return state.prefix
 
     def refresh_prefixes(self) -> None:
-        """Drop every cached prompt: the weights changed (a PPO update), so the caches are stale."""
+        """Drop every cached prompt: the weights changed (a PPO update), so the caches are stale.
+
+        The frame cache stays: the vision tower, projector and frame summary are frozen (LoRA is on the LLM only).
+        """
         for state in self.slots.values():
             state.prefix = None
+        self._stacked_prefix = None
+
+    def _stack_prefixes(self, prefixes: list[list[tuple[torch.Tensor, torch.Tensor]]],
+                        p_max: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """The rows' prompt caches left-padded to ``p_max`` in one tensor per layer; reused while no row changes."""
+        if self._stacked_prefix is not None:
+            rows, stacked = self._stacked_prefix
+            if len(rows) == len(prefixes) and all(a is b for a, b in zip(rows, prefixes, strict=True)):
+                return stacked
+        layers = []
+        for layer in range(len(prefixes[0])):
+            keys, values = prefixes[0][layer]
+            k_pad = keys.new_zeros(len(prefixes), keys.shape[1], p_max, keys.shape[3])
+            v_pad = values.new_zeros(len(prefixes), values.shape[1], p_max, values.shape[3])
+            for row, prefix in enumerate(prefixes):
+                length = prefix[layer][0].shape[2]
+                k_pad[row, :, p_max - length:] = prefix[layer][0][0]
+                v_pad[row, :, p_max - length:] = prefix[layer][1][0]
+            layers.append((k_pad, v_pad))
+        self._stacked_prefix = (tuple(prefixes), layers)
+        return layers
+
+    def _lora_layers(self) -> list[tuple[nn.Module, str, nn.Module]]:
+        from peft.tuners.lora import LoraLayer
+
+        modules = dict(self.backbone.named_modules())
+        found = []
+        for name, module in modules.items():
+            if isinstance(module, LoraLayer):
+                parent, _, attr = name.rpartition(".")
+                found.append((modules[parent], attr, module))
+        return found
+
+    @contextmanager
+    def _folded_lora(self) -> Iterator[None]:
+        """Inside: each LoRA layer of the LLM is replaced by one ``Linear`` with its adapter folded in.
+
+        Acting has no dropout and no gradients, so ``x W^T + (x A^T) B^T s`` is one matmul with ``W + B A s``
+        (as :func:`merged_backbone_state` folds it): a third of the LLM's matmuls and peft's per-layer
+        Python. The folded weights are rebuilt when a LoRA tensor changed (optimizer step, loaded state;
+        tracked by the tensors' version counters) and never written back: the live weights stay as
+        they are (exact resume). Float results differ from the unfolded forward by rounding only (the
+        tests hold the cached rollout to the re-encoding one within 1e-4). Outside eval mode (LoRA
+        dropout on) nothing is folded.
+        """
+        if self._lora is None:  # peft injected the layers in __init__; they stay (found once: walking costs ms)
+            layers = self._lora_layers()
+            self._lora = (layers, [p for _, _, m in layers for n, p in m.named_parameters() if "lora_" in n])
+        layers, lora = self._lora
+        if any(module.training for _, _, module in layers):
+            yield
+            return
+        version = tuple(p._version for p in lora) + tuple(id(p) for p in lora)
+        if self._folded is None or self._folded[0] != version:
+            folded = []
+            for parent, attr, module in layers:
+                base = module.get_base_layer()
+                linear = nn.Linear(base.in_features, base.out_features, bias=base.bias is not None,
+                                   device=base.weight.device, dtype=base.weight.dtype)
+                linear.weight = nn.Parameter((base.weight + module.get_delta_weight("default")).detach(),
+                                             requires_grad=False)
+                if base.bias is not None:
+                    linear.bias = base.bias
+                folded.append((parent, attr, module, linear.eval()))
+            self._folded = (version, folded)
+        try:
+            for parent, attr, _module, linear in self._folded[1]:
+                parent._modules[attr] = linear
+            yield
+        finally:
+            for parent, attr, module, _linear in self._folded[1]:
+                parent._modules[attr] = module
+
+    @torch.no_grad()
+    def _frame_features(self, pixels: Sequence[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Pooled visual tokens ``(N, tokens_per_frame, D)`` and vision means ``(N, Dv)`` of ``pixels``, in order.
+
+        A frame stays in the window for ``context`` steps; its visual tokens depend on its pixels and
+        the frozen vision side only, so each frame goes through the vision tower once (in the batch of
+        the step that first reads it), not once per step. Frames no window holds any more are dropped
+        by :meth:`_prune_frames`.
+        """
+        missing = {id(p): p for p in pixels if self._frame_cache.get(id(p), (None,))[0] is not p}
+        if missing:
+            device, dtype = self.model.device, next(self.backbone.parameters()).dtype
+            self._frame_means = []
+            out = self.backbone.model.get_video_features(torch.stack(list(missing.values())).to(device, dtype),
+                                                         return_dict=True)
+            means = torch.cat(self._frame_means)
+            for k, (key, tensor) in enumerate(missing.items()):
+                self._frame_cache[key] = (tensor, out.pooler_output[k], means[k])
+        entries = [self._frame_cache[id(p)] for p in pixels]
+        return torch.stack([e[1] for e in entries]), torch.stack([e[2] for e in entries])
+
+    def _prune_frames(self) -> None:
+        held = {id(pixels) for state in self.slots.values() for pixels, _ in state.history}
+        for key in [k for k in self._frame_cache if k not in held]:
+            del self._frame_cache[key]
 
     # -- acting ----------------------------------------------------------------------------------------
     def _window(self, state: Slot, now: torch.Tensor) -> tuple[list[int], list[torch.Tensor]]:
@@ -241,69 +447,68 @@ class GEAActorCritic(nn.Module):
         return ids + frame, [*pixels, now]
 
     def _encode(self, states: Sequence[Slot], windows: Sequence[list[int]], pixels: list[torch.Tensor],
-                prefix_cache: bool) -> tuple[Any, dict[str, torch.Tensor], torch.Tensor]:
-        """The forward over every row's context; returns (output, inputs for decoding on, frame means)."""
+                prefix_cache: bool, trees: Sequence[ActionTree] | None = None,
+                ) -> tuple[Any, dict[str, torch.Tensor], torch.Tensor, int]:
+        """The forward over every row's context (and, prefix-cached, each row's ``trees`` tokens after it).
+
+        Returns (output, the window's inputs for decoding on, frame means, index of the window's last position).
+        """
         device = self.model.device
-        dtype = next(self.backbone.parameters()).dtype
-        videos = torch.stack(pixels).to(device, dtype)
         if not prefix_cache:  # the reference: re-encode prompt + window, left-padded (GEAPolicy's layout)
+            videos = torch.stack(pixels).to(device, next(self.backbone.parameters()).dtype)
             sequences = [TokenSequence(s.prompt_ids + w, [IGNORE] * (len(s.prompt_ids) + len(w)))
                          for s, w in zip(states, windows, strict=True)]
             batch = self.model.collate(sequences, [], pad_left=True)
             inputs = {k: batch[k].to(device) for k in ("input_ids", "attention_mask", "position_ids")}
             out, means = self._forward(**inputs, pixel_values_videos=videos, use_cache=True)
-            return out, inputs, means
+            return out, inputs, means, -1
         from transformers import DynamicCache
+        from transformers.modeling_outputs import BaseModelOutputWithPooling
 
         prefixes = [self._prefix(s) for s in states]
         rows, p_max, w_max = len(states), max(len(s.prompt_ids) for s in states), max(map(len, windows))
-        mask = torch.zeros(rows, p_max + w_max, dtype=torch.long)
-        ids = torch.full((rows, w_max), self.model.pad_id, dtype=torch.long)
-        for row, (state, window) in enumerate(zip(states, windows, strict=True)):
-            mask[row, p_max - len(state.prompt_ids): p_max] = 1
-            mask[row, p_max + w_max - len(window):] = 1
-            ids[row, w_max - len(window):] = torch.tensor(window)
+        prompt_lengths = torch.tensor([len(s.prompt_ids) for s in states])[:, None]
+        window_lengths = torch.tensor([len(w) for w in windows])[:, None]
+        columns = torch.arange(p_max + w_max)[None]
+        mask = (((columns >= p_max - prompt_lengths) & (columns < p_max))
+                | (columns >= p_max + w_max - window_lengths)).long()
+        ids = torch.tensor([[self.model.pad_id] * (w_max - len(w)) + w for w in windows], dtype=torch.long)
         positions = (mask.cumsum(1) - 1).clamp(min=0)[:, p_max:]
-        layers = []
-        for layer in range(len(prefixes[0])):
-            keys, values = prefixes[0][layer]
-            k_pad = keys.new_zeros(rows, keys.shape[1], p_max, keys.shape[3])
-            v_pad = values.new_zeros(rows, values.shape[1], p_max, values.shape[3])
-            for row, prefix in enumerate(prefixes):
-                length = prefix[layer][0].shape[2]
-                k_pad[row, :, p_max - length:] = prefix[layer][0][0]
-                v_pad[row, :, p_max - length:] = prefix[layer][1][0]
-            layers.append((k_pad, v_pad))
+        layers = self._stack_prefixes(prefixes, p_max)
+        pooled, means = self._frame_features(pixels)
         inputs = {"input_ids": ids.to(device), "attention_mask": mask.to(device), "position_ids": positions.to(device)}
-        out, means = self._forward(**inputs, pixel_values_videos=videos, cache=DynamicCache(ddp_cache_data=layers),
-                                   use_cache=True)
-        return out, inputs, means
+        # The 4-D mask transformers would build from the 2-D one (causal over the padded layout, zero on pads),
+        # made here in a few ops instead of its per-forward mask machinery, with the tree tokens' rows and
+        # columns after the window's: each reads the row's context and its own prefix, nothing reads them.
+        tree_len = max((len(t.prefixes) for t in trees), default=0) if trees is not None else 0
+        keep = mask.bool()
+        mask_4d = torch.zeros(rows, 1, w_max + tree_len, p_max + w_max + tree_len, dtype=torch.bool)
+        mask_4d[:, 0, :w_max, :p_max + w_max] = keep[:, None] & torch.ones(w_max, p_max + w_max,
+                                                                           dtype=torch.bool).tril(diagonal=p_max)
+        all_ids, all_positions = ids, positions
+        if tree_len:
+            tree_ids, depths, ancestry = self._stack_trees(trees, tree_len)
+            mask_4d[:, 0, w_max:, :p_max + w_max] = keep[:, None]
+            mask_4d[:, 0, w_max:, p_max + w_max:] = ancestry
+            all_ids = torch.cat([ids, tree_ids], 1)
+            all_positions = torch.cat([positions, positions[:, -1:] + depths], 1)  # a prefix of length d: last + d
+        # The visual tokens go in as the encoder's output (LLaVA-OV scatters them over the frame tokens as it
+        # would its own), so the vision tower reads only the frames no earlier step read.
+        out = self.backbone.model(input_ids=all_ids.to(device), attention_mask=mask_4d.to(device),
+                                  position_ids=all_positions.to(device), mm_encoder_outputs={
+                                      "video": BaseModelOutputWithPooling(pooler_output=pooled)},
+                                  cache=DynamicCache(ddp_cache_data=layers), use_cache=True)
+        return out, inputs, means, w_max - 1
 
-    @torch.no_grad()
-    def act(self, slots: Sequence[int], frames: Sequence[np.ndarray], states: torch.Tensor | None = None,
-            greedy: bool = False, prefix_cache: bool = True) -> StepOutput:
-        """Sample (or, ``greedy``, take the argmax of) one constrained action per slot; advance the windows."""
-        current = self.model.pixels(frames)
-        slot_states = [self.slots[s] for s in slots]
-        windows, pixels, contexts = [], [], []
-        for state, now in zip(slot_states, current, strict=True):
-            window, window_pixels = self._window(state, now)
-            windows.append(window)
-            pixels += window_pixels
-            contexts.append((state.prompt_ids + window, window_pixels))
-        out, inputs, means = self._encode(slot_states, windows, pixels, prefix_cache)
-        frame_counts = torch.tensor([len(c[1]) for c in contexts])
-        now_means = means[frame_counts.cumsum(0) - 1]  # the current frame is each row's last
-        hidden = out.last_hidden_state[:, -1]
-        values = self.popart.unnormalize(
-            self.popart(self.value_features(now_means, hidden, states), torch.tensor([s.task for s in slot_states])),
-            torch.tensor([s.task for s in slot_states]))
-        prefixes: list[list[int]] = [[] for _ in slots]
-        log_probs = torch.zeros(len(slots))
-        entropies = torch.zeros(len(slots))
+    def _decode_reference(self, slot_states: list[Slot], out: Any, inputs: dict[str, torch.Tensor],
+                          greedy: bool) -> tuple[list[list[int]], torch.Tensor, torch.Tensor]:
+        """Constrained decoding row by row, one forward per token (the re-encoding mode's, as before)."""
+        prefixes: list[list[int]] = [[] for _ in slot_states]
+        log_probs = torch.zeros(len(slot_states))
+        entropies = torch.zeros(len(slot_states))
         done = [s.constraint.is_complete([]) for s in slot_states]
         self.last_logits = []
-        cache = out.cache
+        cache, hidden = out.cache, out.last_hidden_state[:, -1]
         for _ in range(MAX_ACTION_TOKENS):
             logits = self.backbone.lm_head(hidden).float().cpu()
             chosen = []
@@ -333,14 +538,153 @@ class GEAActorCritic(nn.Module):
             cache, hidden = out.cache, out.last_hidden_state[:, -1]
         else:
             raise RuntimeError(f"an action took more than {MAX_ACTION_TOKENS} tokens")
+        return prefixes, log_probs, entropies
+
+    def _stack_trees(self, trees: Sequence[ActionTree], length: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The rows' tree tokens, depths and ancestry padded to ``length`` (reused while the rows' trees stay)."""
+        key = (tuple(id(t) for t in trees), length)
+        if self._stacked_trees is None or self._stacked_trees[0] != key:
+            rows = len(trees)
+            tokens = torch.full((rows, length), self.model.pad_id, dtype=torch.long)
+            depths = torch.ones(rows, length, dtype=torch.long)
+            ancestry = torch.eye(length, dtype=torch.bool).repeat(rows, 1, 1)  # a pad reads itself (no NaN)
+            for row, tree in enumerate(trees):
+                n = len(tree.prefixes)
+                tokens[row, :n], depths[row, :n], ancestry[row, :n, :n] = tree.tokens, tree.depths, tree.ancestry
+            self._stacked_trees = (key, (tokens, depths, ancestry))
+        return self._stacked_trees[1]
+
+    def _sample_step(self, slot_states: list[Slot], nodes: list[DecodeNode], logits: torch.Tensor, greedy: bool,
+                     prefixes: list[list[int]], log_probs: torch.Tensor, entropies: torch.Tensor) -> None:
+        """One token for every row still decoding, from its ``(rows, vocab)`` logits, over the whole batch at once.
+
+        Same choices as :meth:`_decode_reference`: greedy takes the first maximum over the valid ids
+        (their sorted order), sampling draws from each row's own generator over its valid ids only,
+        so both consume the generators alike. Updates ``nodes``, ``prefixes``, the sums and ``last_logits``.
+        """
+        active = torch.tensor([not node.complete for node in nodes])
+        valid = torch.stack([node.valid for node in nodes])  # an ended row has no valid id
+        step_logits = logits.masked_fill(~valid, float("-inf"))
+        log_p = torch.log_softmax(step_logits, dim=-1)  # NaN on ended rows (all -inf): never read
+        p = log_p.exp()
+        if greedy:
+            chosen = log_p.nan_to_num(float("-inf")).argmax(dim=-1)
+        else:
+            chosen = torch.zeros(len(nodes), dtype=torch.long)
+            for row, node in enumerate(nodes):
+                if not node.complete:
+                    pick = torch.multinomial(p[row, node.allowed], 1, generator=slot_states[row].generator)
+                    chosen[row] = node.allowed[pick]
+        log_probs += torch.where(active, log_p.gather(1, chosen[:, None])[:, 0], 0.0)
+        entropies -= torch.where(valid, p * log_p, 0.0).sum(dim=-1)
+        for row, token in enumerate(chosen.tolist()):
+            if not nodes[row].complete:
+                prefixes[row].append(token)
+                nodes[row] = self.node(slot_states[row].constraint, prefixes[row])
+        if self.record_logits:
+            self.last_logits.append(step_logits)
+
+    def _decode_tree(self, slot_states: list[Slot], trees: Sequence[ActionTree], hidden: torch.Tensor,
+                     last: int, greedy: bool) -> tuple[list[list[int]], torch.Tensor, torch.Tensor]:
+        """Constrained decoding with no further forward: every prefix's logits came with the window's (``trees``)."""
+        rows = len(slot_states)
+        logits = self.backbone.lm_head(hidden[:, last:]).float().cpu()  # (rows, 1 + tree tokens, vocab)
+        prefixes: list[list[int]] = [[] for _ in range(rows)]
+        nodes = [self.node(s.constraint, ()) for s in slot_states]
+        log_probs, entropies = torch.zeros(rows), torch.zeros(rows)
+        self.last_logits = []
+        for _ in range(MAX_ACTION_TOKENS):
+            # A prefix the tree left out is forced (one valid id): any finite logits give it log-prob 0.
+            columns = [0 if node.complete else tree.column.get(tuple(ids), 0)
+                       for node, tree, ids in zip(nodes, trees, prefixes, strict=True)]
+            if not self.record_logits and all(node.complete or len(node.allowed) == 1 for node in nodes):
+                self._advance_forced(slot_states, nodes, prefixes, greedy)  # no choice this step: no tensor work
+            else:
+                self._sample_step(slot_states, nodes, logits[torch.arange(rows), torch.tensor(columns)], greedy,
+                                  prefixes, log_probs, entropies)
+            if all(node.complete for node in nodes):
+                return prefixes, log_probs, entropies
+        raise RuntimeError(f"an action took more than {MAX_ACTION_TOKENS} tokens")
+
+    def _advance_forced(self, slot_states: list[Slot], nodes: list[DecodeNode], prefixes: list[list[int]],
+                        greedy: bool) -> None:
+        """One token for every row still decoding, each at a node with one valid id: log-prob and entropy 0
+        (what the softmax over one id gives); sampling draws as the reference does over one id, so the
+        generators stay in step."""
+        one = torch.ones(1)
+        for row, node in enumerate(nodes):
+            if not node.complete:
+                if not greedy:
+                    torch.multinomial(one, 1, generator=slot_states[row].generator)
+                prefixes[row].append(int(node.allowed[0]))
+                nodes[row] = self.node(slot_states[row].constraint, prefixes[row])
+
+    def _decode_fast(self, slot_states: list[Slot], out: Any, inputs: dict[str, torch.Tensor],
+                     greedy: bool) -> tuple[list[list[int]], torch.Tensor, torch.Tensor]:
+        """Token by token as :meth:`_decode_reference`, each step over the batch at once (action sets too large
+        for an :class:`ActionTree`, e.g. continuous actions' M tokens)."""
+        rows = len(slot_states)
+        prefixes: list[list[int]] = [[] for _ in range(rows)]
+        nodes = [self.node(s.constraint, ()) for s in slot_states]
+        log_probs, entropies = torch.zeros(rows), torch.zeros(rows)
+        self.last_logits = []
+        cache, hidden = out.cache, out.last_hidden_state[:, -1]
+        device = self.model.device
+        for _ in range(MAX_ACTION_TOKENS):
+            logits = self.backbone.lm_head(hidden).float().cpu()
+            self._sample_step(slot_states, nodes, logits, greedy, prefixes, log_probs, entropies)
+            if all(node.complete for node in nodes):
+                return prefixes, log_probs, entropies
+            step = torch.tensor([ids[-1] if ids else self.model.pad_id for ids in prefixes], device=device)[:, None]
+            position = inputs["position_ids"][:, -1:] + 1
+            inputs["attention_mask"] = torch.cat([inputs["attention_mask"], torch.ones_like(step)], dim=1)
+            inputs["position_ids"] = torch.cat([inputs["position_ids"], position], dim=1)
+            attend = inputs["attention_mask"].bool()[:, None, None, :]  # one query, the last: causal is the 2-D mask
+            out = self.backbone.model(input_ids=step, attention_mask=attend, position_ids=position, cache=cache,
+                                      use_cache=True)
+            cache, hidden = out.cache, out.last_hidden_state[:, -1]
+        raise RuntimeError(f"an action took more than {MAX_ACTION_TOKENS} tokens")
+
+    @torch.no_grad()
+    def act(self, slots: Sequence[int], frames: Sequence[np.ndarray], states: torch.Tensor | None = None,
+            greedy: bool = False, prefix_cache: bool = True) -> StepOutput:
+        """Sample (or, ``greedy``, take the argmax of) one constrained action per slot; advance the windows."""
+        current = self.model.pixels(frames)
+        slot_states = [self.slots[s] for s in slots]
+        windows, pixels, contexts = [], [], []
+        for state, now in zip(slot_states, current, strict=True):
+            window, window_pixels = self._window(state, now)
+            windows.append(window)
+            pixels += window_pixels
+            contexts.append((state.prompt_ids + window, window_pixels))
+        trees = [self.tree(s.constraint) for s in slot_states] if prefix_cache else []
+        tree_batch = trees if trees and all(t is not None for t in trees) else None
+        with self._folded_lora() if prefix_cache else nullcontext():
+            out, inputs, means, last = self._encode(slot_states, windows, pixels, prefix_cache, tree_batch)
+            if tree_batch is not None:
+                prefixes, log_probs, entropies = self._decode_tree(slot_states, tree_batch, out.last_hidden_state,
+                                                                   last, greedy)
+            elif prefix_cache:
+                prefixes, log_probs, entropies = self._decode_fast(slot_states, out, inputs, greedy)
+            else:
+                prefixes, log_probs, entropies = self._decode_reference(slot_states, out, inputs, greedy)
+        frame_counts = torch.tensor([len(c[1]) for c in contexts])
+        now_means = means[frame_counts.cumsum(0) - 1]  # the current frame is each row's last
+        hidden = out.last_hidden_state[:, last]
+        values = self.popart.unnormalize(
+            self.popart(self.value_features(now_means, hidden, states), torch.tensor([s.task for s in slot_states])),
+            torch.tensor([s.task for s in slot_states]))
         actions, samples = [], []
-        for row, (state, ids, now) in enumerate(zip(slot_states, prefixes, current, strict=True)):
+        for row, (state, ids) in enumerate(zip(slot_states, prefixes, strict=True)):
+            now = contexts[row][1][-1]  # the tensor the window read (the frame cache knows it by its id)
             entropies[row] /= log_num_actions(state.constraint)
             actions.append(self.to_action(state, ids))
             samples.append(Sample(contexts[row][0], contexts[row][1], tuple(ids), state.constraint, state.task,
                                   None if states is None else states[row]))
             if state.history.maxlen:
                 state.history.append((now, tuple(ids)))
+        if prefix_cache:
+            self._prune_frames()
         return StepOutput(actions, samples, log_probs, entropies, values)
 
     @torch.no_grad()
@@ -355,9 +699,11 @@ class GEAActorCritic(nn.Module):
             windows.append(window)
             pixels += window_pixels
             counts.append(len(window_pixels))
-        out, _, means = self._encode(slot_states, windows, pixels, prefix_cache=True)
+        with self._folded_lora():
+            out, _, means, _ = self._encode(slot_states, windows, pixels, prefix_cache=True)
         tasks = torch.tensor([s.task for s in slot_states])
         features = self.value_features(means[torch.tensor(counts).cumsum(0) - 1], out.last_hidden_state[:, -1], states)
+        self._prune_frames()
         return self.popart.unnormalize(self.popart(features, tasks), tasks)
 
     def to_action(self, state: Slot, ids: Sequence[int]) -> Action:

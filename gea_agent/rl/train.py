@@ -124,7 +124,7 @@ def load_actor(config: RLConfig) -> GEAActorCritic:
     return GEAActorCritic(model, num_tasks=len(config.env_ids), lora_r=config.lora_r, lora_alpha=config.lora_alpha,
                           lora_dropout=config.lora_dropout, lora_target=config.lora_target,
                           value_hidden=config.value_hidden, value_layers=config.value_layers,
-                          popart_beta=config.popart_beta)
+                          popart_beta=config.popart_beta, record_logits=False)
 
 
 class Logger:
