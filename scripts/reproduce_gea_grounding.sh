@@ -63,6 +63,32 @@ if [[ $STAGE == all || $STAGE == batch ]]; then  # session 5: visual tokens "bat
     --val-every 1000 --val-samples 256 --out runs/gea/bn-babyai
 fi
 
+# Session 6: the frame summary (a small CNN over the [0, 1] frame, its vector at the frame's newline
+# token): the "side" probe, then BabyAI alone and BabyAI + Meta-World at the same budget (24,000 x 16).
+FS=(--backbone tiny --image-size 64 --batch-size 16 --log-every 250 --save-every 1000 --visual-tokens batch
+    --vision-stem conv --frame-summary cnn --context 1 --steps 24000 --lr 1e-3 --warmup-fraction 0.01
+    --val-every 1000 --val-samples 256)
+if [[ $STAGE == all || $STAGE == summary ]]; then
+  $BIN/python benchmarks/gea_grounding.py --babyai side --modes batch --vision-stem conv --frame-summary cnn \
+    --updates 1000 --batch-size 16
+  $BIN/gea-sft --data runs/data/babyai-train-128 --val-data runs/data/babyai-heldout-128 "${FS[@]}" \
+    --out runs/gea/fs-cnn-babyai
+  # Meta-World: 20 expert episodes a task (900, 67,898 steps) and 2 held-out; its own compact tokenizer (5 min).
+  $BIN/gea-collect --benchmark metaworld --split train --episodes 20 --render-size 128 --workers 1 \
+    --out runs/data/metaworld-train-128 --quiet
+  $BIN/gea-collect --benchmark metaworld --split train --episodes 2 --seed 1 --render-size 128 --workers 1 \
+    --out runs/data/metaworld-heldout-128 --quiet
+  [[ -f runs/tokenizer/metaworld-compact-128/tokenizer.json ]] || $BIN/python -m gea_agent.tokenizer.train \
+    --data runs/data/metaworld-train-128 --config compact --out runs/tokenizer/metaworld-compact-128 --threads 1
+  $BIN/gea-sft --data runs/data/babyai-train-128 runs/data/metaworld-train-128 \
+    --val-data runs/data/babyai-heldout-128 runs/data/metaworld-heldout-128 \
+    --action-tokenizer runs/tokenizer/metaworld-compact-128 "${FS[@]}" --out runs/gea/fs-cnn-generalist
+  for run in fs-cnn-babyai fs-cnn-generalist; do
+    $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks babyai --tasks $SIX --episodes 20 --split test \
+      --workers 1 --batch-size 10 --video-episodes 0 --out runs/lb/$run-six
+  done
+fi
+
 if [[ $STAGE == long ]]; then
   $BIN/gea-sft --data runs/data/babyai-train-128 --val-data runs/data/babyai-heldout-128 "${COMMON[@]}" \
     --vision-stem conv --steps 40000 --lr 2e-3 --warmup-fraction 0.01 --val-every 500 --val-samples 256 \

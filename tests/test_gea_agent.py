@@ -344,3 +344,26 @@ def test_the_embedded_checkpoint_acts_validly_in_babyai_and_metaworld(make_env):
     assert all(a.shape == (4,) and a.dtype == np.float32 for a in actions)
     for f in frames(3, 2, 64):
         assert_action_token_ids(agent.policy.decode([1], [f])[0], agent.policy.model.action_tokenizer)
+
+
+def test_the_shipped_babyai_model_sees_its_frames(make_env):
+    """gea:babyai (scripts/reproduce_gea_grounding.sh summary) reads the frame: its visual tokens are
+    not one vector, and on GoToObj (random: 5%, docs/baselines.md) it finds the object."""
+    import gea_envs
+    from gea_agent.mllm.diagnostics import visual_token_stats, visual_tokens
+
+    agent = GEAAgent("babyai")
+    env = make_env("gea/BabyAI-GoToObj-v0")
+    spec = gea_envs.spec_of(env)
+    successes, observed = 0, []
+    for seed in range(10):
+        obs, _ = env.reset(seed=seed)
+        agent.reset(0, spec, env, seed)
+        observed.append(obs["rgb"])
+        done, info = False, {}
+        while not done:
+            obs, _, terminated, truncated, info = env.step(agent.act([obs], [0])[0])
+            done = terminated or truncated
+        successes += bool(info["success"])
+    assert visual_token_stats(visual_tokens(agent.policy.model, observed)).within_frame_cosine < 0.5
+    assert successes >= 6  # measured 10/10 (session 6); the leaderboard's 20 test episodes: 90%
