@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from gea_agent.mllm.model import GEAModel, recalibrate_visual_norm
+from gea_agent.mllm.model import GEAModel, recalibrate_visual_norm, small_frame_cnn
 from gea_agent.mllm.prompt import IGNORE, TokenSequence, prompt_text
 from gea_agent.mllm.text import train_bpe_tokenizer
 from gea_envs.core import EmbodimentSpec
@@ -209,10 +209,8 @@ def babyai_probe(task: str = "heading", backbone: str = "tiny", visual_tokens_mo
 
 
 def reference_cnn(outputs: int) -> torch.nn.Module:
-    """The small CNN the probes are compared with: 8x8/8 conv, 3x3 conv, flatten, MLP, on 64-px frames."""
-    return torch.nn.Sequential(torch.nn.Conv2d(3, 32, 8, 8), torch.nn.ReLU(), torch.nn.Conv2d(32, 64, 3, padding=1),
-                               torch.nn.ReLU(), torch.nn.Flatten(), torch.nn.Linear(64 * 8 * 8, 128),
-                               torch.nn.ReLU(), torch.nn.Linear(128, outputs))
+    """The small CNN the probes are compared with (:func:`~gea_agent.mllm.model.small_frame_cnn`, 64-px frames)."""
+    return small_frame_cnn(outputs)
 
 
 def unit_pixels(frames: Sequence[np.ndarray], size: int = 64) -> torch.Tensor:

@@ -206,6 +206,14 @@ def apply_vision_stem(backbone: nn.Module, stem: str) -> None:
         raise ValueError(f"vision_stem={stem!r}; known: 'patch', 'conv'")
 
 
+def small_frame_cnn(outputs: int, grid: int = 8) -> nn.Sequential:
+    """8x8/8 conv, 3x3 conv, average pool to ``grid`` x ``grid``, flatten, MLP: the reference CNN of the
+    probes and the :class:`FrameSummary`'s network (the pool is the identity on 64-px frames)."""
+    return nn.Sequential(nn.Conv2d(3, 32, 8, 8), nn.ReLU(), nn.Conv2d(32, 64, 3, padding=1), nn.ReLU(),
+                         nn.AdaptiveAvgPool2d(grid), nn.Flatten(), nn.Linear(64 * grid * grid, 128), nn.ReLU(),
+                         nn.Linear(128, outputs))
+
+
 class FrameSummary(nn.Module):
     """A small CNN over a frame's pixels in [0, 1]; its vector is added to the frame's newline token.
 
@@ -216,15 +224,12 @@ class FrameSummary(nn.Module):
     on SigLIP's [-1, 1] the black background is a large constant input to every convolution window
     and the frame-specific part of the vector is ~0.2% of it (benchmarks/gea_relation_bisect.py:
     0.41-0.51 vs 0.775 held-out). The architecture is the probes' reference CNN
-    (:func:`gea_agent.mllm.diagnostics.reference_cnn`) with an average pool that keeps its linear
-    layer small at any image size.
+    (:func:`small_frame_cnn`), whose average pool keeps its linear layer small at any image size.
     """
 
     def __init__(self, hidden: int, image_mean: Sequence[float], image_std: Sequence[float], grid: int = 8):
         super().__init__()
-        self.net = nn.Sequential(nn.Conv2d(3, 32, 8, 8), nn.ReLU(), nn.Conv2d(32, 64, 3, padding=1), nn.ReLU(),
-                                 nn.AdaptiveAvgPool2d(grid), nn.Flatten(), nn.Linear(64 * grid * grid, 128),
-                                 nn.ReLU(), nn.Linear(128, hidden))
+        self.net = small_frame_cnn(hidden, grid)
         # The model's pixels are normalised with the image mean/std; undo it (not saved: from the config).
         self.register_buffer("mean", torch.tensor(image_mean, dtype=torch.float32).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(image_std, dtype=torch.float32).view(1, 3, 1, 1), persistent=False)

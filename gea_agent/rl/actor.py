@@ -437,6 +437,12 @@ class GEAActorCritic(nn.Module):
             del self._frame_cache[key]
 
     # -- acting ----------------------------------------------------------------------------------------
+    def _windows(self, slot_states: Sequence[Slot],
+                 frames: Sequence[np.ndarray]) -> tuple[list[list[int]], list[list[torch.Tensor]]]:
+        """Each slot's window ids and frame pixels with its new frame appended (:meth:`_window` per slot)."""
+        pairs = [self._window(state, now) for state, now in zip(slot_states, self.model.pixels(frames), strict=True)]
+        return [ids for ids, _ in pairs], [pixels for _, pixels in pairs]
+
     def _window(self, state: Slot, now: torch.Tensor) -> tuple[list[int], list[torch.Tensor]]:
         ids: list[int] = []
         pixels: list[torch.Tensor] = []
@@ -649,14 +655,11 @@ class GEAActorCritic(nn.Module):
     def act(self, slots: Sequence[int], frames: Sequence[np.ndarray], states: torch.Tensor | None = None,
             greedy: bool = False, prefix_cache: bool = True) -> StepOutput:
         """Sample (or, ``greedy``, take the argmax of) one constrained action per slot; advance the windows."""
-        current = self.model.pixels(frames)
         slot_states = [self.slots[s] for s in slots]
-        windows, pixels, contexts = [], [], []
-        for state, now in zip(slot_states, current, strict=True):
-            window, window_pixels = self._window(state, now)
-            windows.append(window)
-            pixels += window_pixels
-            contexts.append((state.prompt_ids + window, window_pixels))
+        windows, window_pixels = self._windows(slot_states, frames)
+        pixels = [p for frame_pixels in window_pixels for p in frame_pixels]
+        contexts = [(state.prompt_ids + window, frame_pixels)
+                    for state, window, frame_pixels in zip(slot_states, windows, window_pixels, strict=True)]
         trees = [self.tree(s.constraint) for s in slot_states] if prefix_cache else []
         tree_batch = trees if trees and all(t is not None for t in trees) else None
         with self._folded_lora() if prefix_cache else nullcontext():
@@ -671,9 +674,8 @@ class GEAActorCritic(nn.Module):
         frame_counts = torch.tensor([len(c[1]) for c in contexts])
         now_means = means[frame_counts.cumsum(0) - 1]  # the current frame is each row's last
         hidden = out.last_hidden_state[:, last]
-        values = self.popart.unnormalize(
-            self.popart(self.value_features(now_means, hidden, states), torch.tensor([s.task for s in slot_states])),
-            torch.tensor([s.task for s in slot_states]))
+        tasks = torch.tensor([s.task for s in slot_states])
+        values = self.popart.unnormalize(self.popart(self.value_features(now_means, hidden, states), tasks), tasks)
         actions, samples = [], []
         for row, (state, ids) in enumerate(zip(slot_states, prefixes, strict=True)):
             now = contexts[row][1][-1]  # the tensor the window read (the frame cache knows it by its id)
@@ -691,14 +693,10 @@ class GEAActorCritic(nn.Module):
     def value(self, slots: Sequence[int], frames: Sequence[np.ndarray],
               states: torch.Tensor | None = None) -> torch.Tensor:
         """Unnormalised values of each slot's new frame (for bootstrapping; the windows do not advance)."""
-        current = self.model.pixels(frames)
         slot_states = [self.slots[s] for s in slots]
-        windows, pixels, counts = [], [], []
-        for state, now in zip(slot_states, current, strict=True):
-            window, window_pixels = self._window(state, now)
-            windows.append(window)
-            pixels += window_pixels
-            counts.append(len(window_pixels))
+        windows, window_pixels = self._windows(slot_states, frames)
+        pixels = [p for frame_pixels in window_pixels for p in frame_pixels]
+        counts = [len(frame_pixels) for frame_pixels in window_pixels]
         with self._folded_lora():
             out, _, means, _ = self._encode(slot_states, windows, pixels, prefix_cache=True)
         tasks = torch.tensor([s.task for s in slot_states])
