@@ -12,7 +12,10 @@ Example (the embedded tiny model; see docs/gea.md for the measured run)::
         --action-tokenizer runs/tokenizer/metaworld-small --backbone tiny --steps 3000 --out runs/gea/tiny
 
 The output directory is a GEA checkpoint (``--agent gea:DIR``) plus ``train_state/`` (optimizer,
-scheduler, step) and ``train_log.jsonl``. Sample ``i`` of the stream is a pure function of
+scheduler, step) and ``train_log.jsonl``. ``--init CHECKPOINT`` (a directory or a shipped name such
+as ``babyai``) fine-tunes that GEA model instead of building one: its text and action tokenizers,
+vocabulary, backbone, context, visual-token mode and frame summary are kept (the paper's "Success
+SFT": GEA-Base fine-tuned on its own successful episodes, docs/rl.md). Sample ``i`` of the stream is a pure function of
 ``(seed, i)``, so an interrupted run resumes exactly where its last checkpoint stopped.
 """
 
@@ -52,6 +55,9 @@ class SFTConfig:
     data: list[str]
     out: str
     val_data: list[str] = field(default_factory=list)
+    # A GEA checkpoint to fine-tune (a directory or a shipped name, as gea-rl's --init): the model is
+    # loaded, not built; the settings in INIT_FIXED then come from it (see with_init_settings).
+    init: str | None = None
     action_tokenizer: str | None = None
     backbone: str = "tiny"  # a config name of gea_agent.mllm.config, or a local LLaVA-OV checkpoint directory
     steps: int = 1000
@@ -88,6 +94,83 @@ class SFTConfig:
         for key in ("steps", "save_every", "val_every", "log_every", "out", "save_dtype"):
             data.pop(key)
         return data
+
+
+# Settings that define the model being built; with --init the checkpoint fixes them instead.
+INIT_FIXED = ("action_tokenizer", "backbone", "context", "text_vocab", "image_size", "visual_tokens",
+              "vision_stem", "frame_summary", "patch_size")
+
+
+def init_checkpoint(config: SFTConfig) -> Path:
+    """The directory ``--init`` names (an existing path, else a shipped checkpoint: ``babyai`` is gea:babyai)."""
+    from gea_agent.checkpoints import resolve_checkpoint
+
+    return resolve_checkpoint("gea", config.init)
+
+
+def with_init_settings(config: SFTConfig) -> SFTConfig:
+    """``config`` with the INIT_FIXED settings read from the ``--init`` checkpoint (unchanged without one).
+
+    So ``run.json`` says what is trained (e.g. the checkpoint's context 1, not the default 3) and a
+    resume compares like with like. A setting given with a value other than its default and the
+    checkpoint's is refused: the checkpoint decides it.
+    """
+    if not config.init:
+        return config
+    from gea_agent.mllm.model import CONFIG_FILE, GEAConfig
+
+    path = init_checkpoint(config)
+    if not (path / CONFIG_FILE).is_file():
+        raise FileNotFoundError(f"--init {config.init}: {path} is not a GEA checkpoint (no {CONFIG_FILE})")
+    model = GEAConfig.from_dict(json.loads((path / CONFIG_FILE).read_text()))
+    size = model.backbone
+    fixed = dict(action_tokenizer=None, backbone=size.name, context=model.context, text_vocab=None,
+                 image_size=size.image_size, visual_tokens=model.visual_tokens, vision_stem=size.vision_stem,
+                 frame_summary=size.frame_summary, patch_size=size.patch_size)
+    defaults = SFTConfig(data=[], out="")
+    for name in INIT_FIXED:
+        given = getattr(config, name)
+        if given != getattr(defaults, name) and given != fixed[name]:
+            raise ValueError(f"--{name.replace('_', '-')} {given} conflicts with --init {config.init}, whose "
+                             f"checkpoint fixes it ({fixed[name]}); leave it out")
+    return replace(config, **fixed)
+
+
+def load_init(config: SFTConfig, sources: dict[str, Any]) -> GEAModel:
+    """The ``--init`` model, after checking that it can encode every action of the data."""
+    model = GEAModel.load(init_checkpoint(config))
+    check_encodable(model, sources, config.init)
+    return model
+
+
+def check_encodable(model: GEAModel, sources: dict[str, Any], name: str) -> None:
+    """Fail, naming the dataset, where the model cannot turn the data's actions into its tokens.
+
+    Text actions always encode (byte-level BPE); continuous ones need the model's action tokenizer to
+    hold normalisation statistics of that benchmark (or benchmark/task) and of the data's action dim.
+    """
+    from gea_agent.mllm.prompt import check_action_range_free
+
+    tokenizer = model.action_tokenizer
+    for source in sources.values():
+        for ref in {ref.task: ref for ref in source.refs}.values():
+            spec = source.spec_of(ref)
+            if spec.action_type == "text":
+                continue
+            where = f"{source.name} ({spec.benchmark}/{spec.task}, {spec.action_dim}-dim continuous actions)"
+            if tokenizer is None:
+                raise ValueError(f"--init {name} has no action tokenizer, so it cannot encode the actions of {where}")
+            try:
+                key = tokenizer.dataset_key(spec)
+            except KeyError:
+                raise ValueError(f"--init {name}'s action tokenizer has no statistics for {where} (it has: "
+                                 f"{sorted(tokenizer.stats)}); fine-tune a checkpoint whose tokenizer was trained "
+                                 "with these actions") from None
+            if tokenizer.stats[key].dim != spec.action_dim:
+                raise ValueError(f"--init {name}'s action tokenizer has {tokenizer.stats[key].dim}-dim statistics "
+                                 f"for {key}, the data {where}")
+    if tokenizer is not None:
+        check_action_range_free(model.text_tokenizer, tokenizer_corpus(sources), tokenizer.vocab_range)
 
 
 def lr_factor(step: int, total: int, warmup_fraction: float) -> float:
@@ -235,6 +318,7 @@ def _remove(path: Path) -> None:
 def train(config: SFTConfig, log: Any = print) -> Path:
     from accelerate import Accelerator
 
+    config = with_init_settings(config)
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     run_file = out / RUN_FILE
@@ -249,12 +333,21 @@ def train(config: SFTConfig, log: Any = print) -> Path:
             raise ValueError(f"{out} holds a run with other settings ({changed}); use another --out")
     run_file.write_text(json.dumps({"identity": config.identity(), "config": asdict(config)}, indent=1))
 
+    if config.init:
+        from gea_api.agents import describe_agent
+
+        init_training = describe_agent(f"gea:{init_checkpoint(config)}")  # the base's budget, now (for provenance)
     accelerator = Accelerator(gradient_accumulation_steps=config.grad_accum, cpu=not torch.cuda.is_available(),
                               mixed_precision="bf16" if torch.cuda.is_available() else "no")
     sources = open_sources(config.data)
     resume = (out / STATE_DIR / "state.pt").is_file()
     if resume:
         model = GEAModel.load(out)
+    elif config.init:  # fine-tune: tokenizers, vocabulary and architecture are the checkpoint's
+        model = load_init(config, sources)
+        model.config = replace(model.config, info={
+            **model.config.info, "trained_on": sorted(sources), "init": str(init_checkpoint(config)),
+            "init_training": None if init_training.startswith("not stated") else init_training})
     else:
         model = build_model(config, sources)
     sampler = SpanSampler(sources, weights=parse_weights(config.weights), context=config.context, seed=config.seed,
@@ -335,6 +428,9 @@ def parse_args(argv: list[str] | None) -> SFTConfig:
                         "RLDS export or LeRobot layouts)")
     parser.add_argument("--val-data", nargs="*", default=[], help="held-out episodes for the validation loss")
     parser.add_argument("--out", required=True, help="checkpoint directory (an existing run is resumed)")
+    parser.add_argument("--init", help="a GEA checkpoint to fine-tune (a directory or a shipped name such as "
+                        "babyai) instead of building a model; its tokenizers, vocabulary, backbone, context, "
+                        "visual-token mode and frame summary are kept")
     parser.add_argument("--action-tokenizer", help="residual-VQ tokenizer directory (needed for continuous actions)")
     parser.add_argument("--backbone", default=defaults.backbone,
                         help="config name (test, tiny, llava-ov-0.5b) or a local LLaVA-OneVision checkpoint dir")

@@ -1,0 +1,142 @@
+"""gea-sft --init: fine-tune an existing GEA checkpoint (the paper's "Success SFT" arm) on real BabyAI episodes.
+
+The checkpoint is the shipped gea:babyai (tiny backbone, 64x64, context 1, batch-normalised visual
+tokens, CNN frame summary); the data are scripted-expert episodes of a level it is weak at,
+collected here.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("peft", reason="needs the agent extra: pip install -e '.[agent]'")
+pytest.importorskip("minigrid", reason="needs the babyai extra")
+
+from gea_agent.checkpoints import resolve_checkpoint  # noqa: E402
+from gea_agent.data.sampler import SpanSampler  # noqa: E402
+from gea_agent.mllm import GEAModel  # noqa: E402
+from gea_agent.mllm.model import TOKEN_NORM  # noqa: E402
+from gea_agent.mllm.sft import SFTConfig, calibrate, main, make_batch, open_sources, train  # noqa: E402
+
+torch.set_num_threads(1)
+LEVEL = "GoToLocalS8N7"  # gea:babyai: 36% on its test split (docs/gea.md)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory) -> Path:
+    from gea_agent.data.collect import main as collect
+
+    out = tmp_path_factory.mktemp("sft-init") / "babyai"
+    assert collect(["--benchmark", "babyai", "--tasks", LEVEL, "--episodes", "3", "--render-size", "64",
+                    "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def config(data: Path, out: Path, **changes) -> SFTConfig:
+    settings = dict(data=[str(data)], out=str(out), init="babyai", steps=8, batch_size=4, lr=1e-3, save_every=4,
+                    log_every=1, val_every=1000, calibration_spans=16)
+    settings.update(changes)
+    return SFTConfig(**settings)
+
+
+def loss_on(model_dir: Path, data: Path, spans: int = 16) -> float:
+    """Mean action-token loss of the trainer's first ``spans`` spans of ``data``, eval mode (running statistics)."""
+    model = GEAModel.load(model_dir).eval()
+    sampler = SpanSampler(open_sources([str(data)]), context=model.config.context, seed=0, mode="every_target")
+    with torch.no_grad():
+        return float(model(make_batch(model, [sampler.sample(i) for i in range(spans)])[0]))
+
+
+@pytest.fixture(scope="module")
+def fine_tuned(data, tmp_path_factory) -> Path:
+    return train(config(data, tmp_path_factory.mktemp("sft-init-run") / "run"), log=lambda *a: None)
+
+
+def test_init_fine_tunes_the_checkpoint_keeping_its_tokenizers_and_architecture(fine_tuned, data):
+    base_dir = resolve_checkpoint("gea", "babyai")
+    base, tuned = GEAModel.load(base_dir), GEAModel.load(fine_tuned)
+    assert tuned.text_tokenizer.get_vocab() == base.text_tokenizer.get_vocab()
+    assert (tuned.action_tokenizer, base.action_tokenizer) == (None, None)
+    assert tuned.config.backbone == base.config.backbone  # conv stem, CNN frame summary, 64 px, patch 8
+    assert (tuned.config.context, tuned.config.visual_tokens) == (base.config.context, base.config.visual_tokens) \
+        == (1, "batch")
+    assert tuned.config.action_token_base == base.config.action_token_base
+    shapes = {k: v.shape for k, v in base.backbone.state_dict().items()}
+    assert {k: v.shape for k, v in tuned.backbone.state_dict().items()} == shapes  # vocabulary rows included
+    assert loss_on(fine_tuned, data) < 0.9 * loss_on(base_dir, data)
+    run = json.loads((fine_tuned / "run.json").read_text())
+    assert run["identity"]["init"] == "babyai" and run["identity"]["context"] == 1  # the checkpoint's, not 3
+    assert run["identity"]["backbone"] == "tiny" and run["identity"]["frame_summary"] == "cnn"
+    info = tuned.config.info
+    assert info["init"] == str(base_dir) and info["init_training"].startswith("SFT 24,000 updates x 16 spans")
+
+
+def test_batch_visual_token_statistics_are_recalibrated_on_the_fine_tuning_data(fine_tuned, data):
+    # The fine-tuned weights were trained under batch statistics of the new data; acting must use those
+    # data's exact statistics at the saved weights, not the base checkpoint's (nor a lagging average).
+    def stats(model: GEAModel) -> tuple[torch.Tensor, torch.Tensor]:
+        norm = getattr(model.backbone.model.multi_modal_projector, TOKEN_NORM).norm
+        return norm.running_mean.clone(), norm.running_var.clone()
+
+    saved = GEAModel.load(fine_tuned)
+    mean, var = stats(saved)
+    sampler = SpanSampler(open_sources([str(data)]), context=1, seed=0, mode="every_target")
+    calibrate(saved, sampler, 16, 4)  # what gea-sft does before saving, again at the saved weights
+    assert torch.allclose(mean, stats(saved)[0], atol=1e-5) and torch.allclose(var, stats(saved)[1], atol=1e-5)
+    base_mean, _ = stats(GEAModel.load(resolve_checkpoint("gea", "babyai")))
+    assert not torch.allclose(mean, base_mean, atol=1e-3)
+
+
+def test_an_interrupted_fine_tuning_resumes_to_identical_weights(data, tmp_path):
+    full = train(config(data, tmp_path / "full"), log=lambda *a: None)
+
+    class Interrupt(Exception):
+        pass
+
+    def cut_at_step_6(line: str) -> None:
+        if line.startswith("step=6 "):
+            raise Interrupt  # after step 6's update; step 4's checkpoint is the latest
+
+    with pytest.raises(Interrupt):
+        train(config(data, tmp_path / "cut"), log=cut_at_step_6)
+    messages: list[str] = []
+    resumed = train(config(data, tmp_path / "cut"), log=messages.append)
+    assert any("resuming" in m and "at step 4" in m for m in messages)
+    a, b = GEAModel.load(full).backbone.state_dict(), GEAModel.load(resumed).backbone.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(ValueError, match=r"other settings \(\[.*'init'"):
+        train(config(data, tmp_path / "cut", init="tiny"), log=lambda *a: None)
+
+
+def continuous_data(root: Path) -> Path:
+    """One 2-step episode of a made-up continuous-action benchmark, in gea-collect's layout."""
+    from gea_api.datasets.native import DATA_DIR, RecordedEpisode, shard_name, write_shard
+    from gea_envs.core import EmbodimentSpec
+
+    spec = EmbodimentSpec(benchmark="reacher2d", task="reach", domain="test", embodiment="arm",
+                          action_type="continuous", control="joint velocity", agent_description="a 2-joint arm",
+                          actions_description="2 joint velocities", simulator="none", camera="front",
+                          action_dim=2)
+    frames = list(np.random.default_rng(0).integers(0, 255, (3, 64, 64, 3), dtype=np.uint8))
+    episode = RecordedEpisode(0, 0, 0, "reach the dot", frames, [np.zeros(2, np.float32)] * 2, [0.0, 1.0], True)
+    write_shard(root / DATA_DIR / "reach" / shard_name(0, 1), spec, [episode], 0, 1)
+    return root
+
+
+def test_init_refuses_data_it_cannot_encode_and_settings_the_checkpoint_fixes(data, tmp_path, capsys):
+    other = continuous_data(tmp_path / "reacher")
+    with pytest.raises(ValueError, match=r"--init babyai has no action tokenizer, so it cannot encode the actions "
+                                         r"of reacher \(reacher2d/reach, 2-dim continuous actions\)"):
+        train(config(other, tmp_path / "a"), log=lambda *a: None)
+    with pytest.raises(ValueError, match=r"--init tiny's action tokenizer has no statistics for reacher "
+                                         r"\(reacher2d/reach, .*\(it has: \['metaworld'\]\)"):
+        train(config(other, tmp_path / "b", init="tiny"), log=lambda *a: None)
+    assert main(["--init", "babyai", "--backbone", "test", "--data", str(data), "--out", str(tmp_path / "c")]) == 2
+    assert "--backbone test conflicts with --init babyai, whose checkpoint fixes it (tiny)" in capsys.readouterr().err
+    assert main(["--init", "no-such-model", "--data", str(data), "--out", str(tmp_path / "d")]) == 2
+    assert "no shipped gea checkpoint" in capsys.readouterr().err
