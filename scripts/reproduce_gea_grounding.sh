@@ -87,6 +87,9 @@ if [[ $STAGE == all || $STAGE == summary ]]; then
     $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks babyai --tasks $SIX --episodes 20 --split test \
       --workers 1 --batch-size 10 --video-episodes 0 --out runs/lb/$run-six
   done
+  # All 17 levels x 100 test episodes, the paper's protocol (docs/gea.md: ~35 min on the shared cores).
+  $BIN/gea-leaderboard run --agent gea:runs/gea/fs-cnn-babyai --benchmarks babyai --episodes 100 --split test \
+    --workers 2 --batch-size 10 --video-episodes 0 --out runs/lb/fs-cnn-babyai-17x100
 fi
 
 if [[ $STAGE == long ]]; then
