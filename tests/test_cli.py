@@ -22,6 +22,7 @@ HELP_CHECKS = {
     "gea-collect": (["--help"], "--workers", "1"),
     "gea-sft": (["--help"], "--steps", r"\d+"),
     "gea-rl": (["--help"], "--updates", "100"),
+    "gea-iql": (["--help"], "--updates", "1000"),
     "gea-bc": (["--help"], "--steps", "3000"),
 }
 

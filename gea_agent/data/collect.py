@@ -10,6 +10,11 @@ task, i))`` (the leaderboard's seed function), so the episodes depend on ``(seed
 task, i)`` alone, not on the number of workers or on interruptions. The dataset of a task is its
 first ``--episodes`` *successful* attempts in attempt order; failed attempts are skipped (and
 listed in the shard footers) until that many succeed or ``--max-attempts`` attempts were made.
+With ``--keep-failures`` the failed attempts that ran to their end are recorded too, with their
+rewards, in a second shard per chunk, ``data/<task>/failures-<start>-<stop>.parquet`` (same
+columns; ``is_terminal`` false throughout; footer entries ``success: false``): offline RL's
+successes-and-failures data (docs/rl.md, "Offline arms"). Readers of the dataset (gea-sft, the
+span sampler) read ``attempts-*`` shards only, so they see the successes, as without the flag.
 Attempts run in chunks; each chunk becomes one shard, written atomically, so after ``kill -9``
 a rerun of the same command keeps every complete shard and runs only what is missing. A rerun
 with more episodes or more tasks appends. Exit status: 0 when every task has its episodes,
@@ -39,7 +44,9 @@ from gea_api.datasets.native import (
     DATA_DIR,
     FORMAT,
     MANIFEST,
+    SCHEMA,
     RecordedEpisode,
+    encode_png,
     list_shards,
     read_footer,
     read_manifest,
@@ -80,6 +87,7 @@ class ChunkJob:
     expert: str
     benchmarks_file: str
     action_identity: dict[str, Any] | None = None  # ACTION_IDENTITY of the task's recorded spec, if any
+    keep_failures: bool = False  # also write the failed attempts' episodes (failures-<start>-<stop>.parquet)
 
 
 def action_identity(spec: dict[str, Any]) -> dict[str, Any]:
@@ -196,7 +204,56 @@ def run_chunk(job: ChunkJob) -> dict[str, Any]:
             _ENVS.discard(_env_key(job))  # rebuild the env: its state is unknown
             env, expert = _env_for(job)
     path = Path(job.out_dir) / DATA_DIR / job.task / shard_name(job.start, job.stop)
+    if job.keep_failures:  # first: a chunk whose attempts shard exists is complete, its failures with it
+        write_failures(path.with_name(failures_name(job.start, job.stop)), spec_of(env), attempts)
     return write_shard(path, spec_of(env), attempts, job.start, job.stop)
+
+
+def failures_name(start: int, stop: int) -> str:
+    """The failed attempts' shard beside ``attempts-<start>-<stop>.parquet`` (``--keep-failures``)."""
+    return shard_name(start, stop).replace("attempts-", "failures-", 1)
+
+
+def write_failures(path: Path, spec: Any, attempts: list[RecordedEpisode]) -> dict[str, Any]:
+    """The failed attempts of a chunk that ran to their end, in the episode format's columns, atomically.
+
+    Row ``t < T``: observation, action, reward; row ``T``: the final observation (``is_last``).
+    ``is_terminal`` is false on every row (no episode here succeeded). The footer lists the episodes
+    as the attempts shard's does (row offsets, lengths, seeds, returns), each ``success: false``.
+    Attempts that raised (no frames) are only in the attempts shard's footer.
+    """
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    columns: dict[str, list[Any]] = {name: [] for name in SCHEMA.names}
+    index = []
+    text = spec.action_type == "text"
+    for ep in attempts:
+        if ep.success or ep.error is not None or not ep.frames:
+            continue
+        length = len(ep.actions)
+        index.append(dict(episode=ep.episode, seed=ep.seed, sim_seed=ep.sim_seed, length=length,
+                          row_offset=len(columns["step"]), instruction=ep.instruction, success=False,
+                          episode_return=float(np.sum(ep.rewards, dtype=np.float64))))
+        for step in range(length + 1):
+            last = step == length
+            action = None if last else ep.actions[step]
+            row = dict(task=spec.task, episode=ep.episode, step=step, instruction=ep.instruction,
+                       frame=encode_png(ep.frames[step]),
+                       action=None if (last or text) else np.asarray(action, dtype=np.float32).tolist(),
+                       action_text=action if (text and not last) else None,
+                       reward=None if last else float(ep.rewards[step]), is_first=step == 0, is_last=last,
+                       is_terminal=False)
+            for name, value in row.items():
+                columns[name].append(value)
+    footer = {"format": FORMAT, "task": spec.task, "spec": spec.to_dict(), "episodes": index, "failures": True}
+    table = pa.table(columns, schema=SCHEMA).replace_schema_metadata({"gea": json.dumps(footer, sort_keys=True)})
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    pq.write_table(table, tmp)
+    os.replace(tmp, path)
+    return footer
 
 
 class ChunkCollector:
@@ -311,6 +368,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--max-steps", type=int, help="episode time limit (default: the benchmark's)")
     parser.add_argument("--max-attempts", type=int, help="attempts per task before giving up (default 4N+16)")
     parser.add_argument("--chunk-size", type=int, default=16, help="attempts per shard at most (default 16)")
+    parser.add_argument("--keep-failures", action="store_true",
+                        help="also record the failed attempts (with their rewards) in failures-*.parquet shards, "
+                             "for offline RL; readers of the dataset still see the successes only")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     for name in ("episodes", "workers", "chunk_size"):
@@ -346,8 +406,11 @@ def _collect(args: argparse.Namespace, argv: list[str] | None) -> int:
     render_size = as_render_size(args.render_size or bench.render_size)
     # The dataset's resume identity (gea_api.provenance): a rerun into the same directory must agree on it.
     identity = dict(format=FORMAT, benchmark=bench.key, split=args.split, seed=args.seed, expert=args.expert,
-                    render_size=list(render_size), max_steps=args.max_steps or bench.max_steps)
+                    render_size=list(render_size), max_steps=args.max_steps or bench.max_steps,
+                    keep_failures=args.keep_failures)
     previous = read_manifest(out) or {}
+    if previous:  # a dataset from before --keep-failures existed kept no failures
+        previous.setdefault("keep_failures", False)
     changes = identity_changes(previous, identity)
     if changes:
         details = ", ".join(f"{c.key}: {c.recorded!r} there, {c.asked!r} asked" for c in changes)
@@ -371,7 +434,7 @@ def _collect(args: argparse.Namespace, argv: list[str] | None) -> int:
         recorded = next((f["spec"] for f in state.done.values() if f["spec"]), None)
         return ChunkJob(bench.key, state.task, args.split, start, stop, args.seed, str(out), render_size,
                         args.max_steps, args.expert, str(benchmarks.path),
-                        None if recorded is None else action_identity(recorded))
+                        None if recorded is None else action_identity(recorded), args.keep_failures)
 
     def on_done(state: TaskState, footer: dict[str, Any], t0: float) -> None:
         state.in_flight.pop(footer["start"], None)

@@ -114,6 +114,18 @@ class Sample:
 
 
 @dataclass
+class Scores:
+    """What :meth:`GEAActorCritic.score`'s teacher-forced forward of ``context + action`` gives, per sample."""
+
+    log_probs: torch.Tensor  # (B,) the action's constrained log-prob (with gradients)
+    entropies: torch.Tensor  # (B,) normalised: summed token entropies along the action / log |A|
+    frame_means: torch.Tensor  # (B, Dv) the current frame's mean-pooled vision-encoder tokens
+    obs_hidden: torch.Tensor  # (B, D) the LM's final activation at the last observation token (before the action)
+    action_hidden: torch.Tensor  # (B, D) ... at the action's last token (it has read the action: Q(s, a)'s input)
+    tasks: torch.Tensor  # (B,)
+
+
+@dataclass
 class StepOutput:
     actions: list[Action]
     samples: list[Sample]
@@ -710,6 +722,14 @@ class GEAActorCritic(nn.Module):
     # -- scoring for the update ------------------------------------------------------------------------
     def evaluate(self, samples: Sequence[Sample]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """With gradients: (log-probs, normalised entropies, normalised values) of the samples' actions."""
+        scores = self.score(samples)
+        states = torch.stack([s.state for s in samples]) if self.state_dim else None
+        values = self.popart(self.value_features(scores.frame_means, scores.obs_hidden, states), scores.tasks)
+        return scores.log_probs, scores.entropies, values
+
+    def score(self, samples: Sequence[Sample]) -> Scores:
+        """One teacher-forced forward of each sample's ``context + action`` (with gradients): the
+        action's constrained log-prob and entropy, and the features a critic reads (:class:`Scores`)."""
         sequences, pixels = [], []
         for s in samples:
             ids = s.context_ids + list(s.action_ids)
@@ -742,10 +762,8 @@ class GEAActorCritic(nn.Module):
         last_obs = torch.tensor([length - len(s.action_ids) - 1 for s in samples], device=device)
         obs_hidden = hidden[torch.arange(len(samples), device=device), last_obs]
         counts = torch.tensor([len(s.pixels) for s in samples])
-        states = torch.stack([s.state for s in samples]) if self.state_dim else None
         tasks = torch.tensor([s.task for s in samples])
-        values = self.popart(self.value_features(means[counts.cumsum(0) - 1], obs_hidden, states), tasks)
-        return log_probs, entropy, values
+        return Scores(log_probs, entropy, means[counts.cumsum(0) - 1], obs_hidden, hidden[:, -1], tasks)
 
     # -- persistence -----------------------------------------------------------------------------------
     def trainable_state(self) -> dict[str, torch.Tensor]:
