@@ -254,7 +254,7 @@ def load_actor(config: IQLConfig, num_tasks: int) -> tuple[GEAActorCritic, nn.Mo
     backbone = model.config.backbone
     width = backbone.vision_hidden + 2 * backbone.text_hidden
     q = nn.ModuleList([QHead(width, config.value_hidden, config.value_layers, num_tasks) for _ in range(2)])
-    return actor, q
+    return actor, q.to(model.device)
 
 
 def train(config: IQLConfig, log: Any = print) -> Path:
@@ -305,14 +305,15 @@ def train(config: IQLConfig, log: Any = print) -> Path:
         cache: dict[tuple[int, int], torch.Tensor] = {}  # this update's decoded frames (windows share them)
         picks = [data.index[i] for i in rng.integers(len(data), size=config.batch_size)]
         samples = [make_sample(actor, data, e, t, cache) for e, t in picks]
-        rewards = torch.tensor([float(data.episodes[e].rewards[t]) for e, t in picks])
-        ends = torch.tensor([float(t == len(data.episodes[e].actions) - 1) for e, t in picks])
+        device = actor.model.device
+        rewards = torch.tensor([float(data.episodes[e].rewards[t]) for e, t in picks], device=device)
+        ends = torch.tensor([float(t == len(data.episodes[e].actions) - 1) for e, t in picks], device=device)
         following = [(e, t + 1) for e, t in picks if t + 1 < len(data.episodes[e].actions)]
 
         actor.train()  # LoRA dropout and the heads train; the frozen GEA model stays in eval mode
         scores = actor.score(samples)  # with gradients into LoRA (through the log-probs only)
         with torch.no_grad():
-            next_values = torch.zeros(len(picks))
+            next_values = torch.zeros(len(picks), device=device)
             if following:
                 later = state_value(actor, actor.score([make_sample(actor, data, e, t, cache) for e, t in following]))
                 next_values[ends == 0] = later.float()
