@@ -337,6 +337,26 @@ def test_describe_reports_rl_on_top_of_the_sft_budget(tmp_path):
     assert describe(str(model)).startswith("RL (PPO) 61,440 env steps, 120 updates, 42 s, on")
 
 
+def test_describe_reports_offline_arms_on_top_of_the_base_budget(tmp_path):
+    from gea_agent.mllm.agent import describe
+
+    base = "SFT 3 updates x 4 spans, test backbone, on babyai expert data"
+    iql = tmp_path / "iql" / "model"
+    iql.mkdir(parents=True)
+    (iql / "iql_run.json").write_text(json.dumps({
+        "format": "gea-iql/1", "init": "x", "init_training": base, "tasks": ["babyai/GoToLocalS8N7"], "updates": 500,
+        "batch_size": 32, "episodes": 200, "successes": 120, "failures": 80, "wall_s": 600.0}))
+    assert describe(str(iql)) == ("offline RL (IQL) 500 updates x 32 on 200 episodes (120 successes, 80 failures) "
+                                  f"of babyai/GoToLocalS8N7, 10 min; from {base}")
+    fine_tune = tmp_path / "success-sft"  # gea-sft --init: its own budget, then the base's
+    fine_tune.mkdir()
+    (fine_tune / "run.json").write_text(json.dumps({"config": {
+        "steps": 2000, "batch_size": 16, "grad_accum": 1, "backbone": "tiny", "init": "babyai",
+        "data": ["runs/data/successes"]}}))
+    (fine_tune / "gea.json").write_text(json.dumps({"info": {"init_training": base, "trained_on": ["babyai"]}}))
+    assert describe(str(fine_tune)) == f"SFT fine-tune 2,000 updates x 16 spans on runs/data/successes; from {base}"
+
+
 def test_an_interrupted_run_resumes_to_bit_identical_weights(checkpoint, tmp_path):
     # Joint SFT off and LoRA dropout on: the dropout masks draw from the saved torch RNG.
     full = train(rl_config(checkpoint, tmp_path / "full", updates=3), log=lambda *a: None)

@@ -37,7 +37,9 @@ def describe(arg: str) -> str:
 
     A ``gea-rl`` output (``OUT/model``) has ``rl_run.json``: its env steps, PPO updates, wall
     time and tasks, then the budget of the checkpoint it started from (recorded at training
-    time). Otherwise gea-sft's ``run.json``: SFT updates x spans, backbone, data, wall time.
+    time). A ``gea-iql`` output has ``iql_run.json``: updates, episodes, then the starting budget.
+    Otherwise gea-sft's ``run.json``: SFT updates x spans, backbone, data, wall time (and, for a
+    ``gea-sft --init`` fine-tune, the budget of the checkpoint it started from).
     """
     import json
     from pathlib import Path
@@ -45,19 +47,36 @@ def describe(arg: str) -> str:
     root = Path(parse_agent_arg(arg)[0])
     if (root / "rl_run.json").is_file():
         rl = json.loads((root / "rl_run.json").read_text())
-        wall = float(rl["wall_s"])
-        duration = f"{wall:.0f} s" if wall < 60 else f"{wall / 60:.0f} min" if wall < 5400 else f"{wall / 3600:.1f} h"
+        duration = _duration(float(rl["wall_s"]))
         tasks = ", ".join(env_id.removeprefix("gea/").removesuffix("-v0") for env_id in rl["env_ids"])
         loss = f"PPO + {rl['sft_coef']:g} SFT" if rl.get("sft_coef") else "PPO"
         return (f"RL ({loss}) {rl['env_steps']:,} env steps, {rl['updates']:,} updates, {duration}, on {tasks} "
                 f"({rl['split']}); from {rl.get('init_training') or 'a checkpoint whose budget is not stated'}")
+    if (root / "iql_run.json").is_file():
+        iql = json.loads((root / "iql_run.json").read_text())
+        tasks = ", ".join(iql["tasks"])
+        start = iql.get("init_training") or "a checkpoint whose budget is not stated"
+        return (f"offline RL (IQL) {iql['updates']:,} updates x {iql['batch_size']} on {iql['episodes']:,} episodes "
+                f"({iql['successes']:,} successes, {iql['failures']:,} failures) of {tasks}, "
+                f"{_duration(iql['wall_s'])}; from {start}")
     run = json.loads((root / "run.json").read_text())["config"]
-    trained_on = json.loads((root / "gea.json").read_text()).get("info", {}).get("trained_on", [])
+    info = json.loads((root / "gea.json").read_text()).get("info", {})
+    trained_on = info.get("trained_on", [])
     log = (root / "train_log.jsonl").read_text().splitlines() if (root / "train_log.jsonl").exists() else []
     elapsed = json.loads(log[-1]).get("elapsed_s") if log else None
-    text = (f"SFT {run['steps']:,} updates x {run['batch_size'] * run['grad_accum']} spans, "
-            f"{run['backbone']} backbone, on {' + '.join(trained_on) or 'its'} expert data")
-    return text + (f", {elapsed / 60:.0f} min" if elapsed else "")
+    spans = f"{run['steps']:,} updates x {run['batch_size'] * run['grad_accum']} spans"
+    wall = f", {elapsed / 60:.0f} min" if elapsed else ""
+    if run.get("init"):  # gea-sft --init: a fine-tune on whatever data it was given (e.g. Success SFT)
+        data = " + ".join(run["data"])
+        return (f"SFT fine-tune {spans} on {data}{wall}; "
+                f"from {info.get('init_training') or 'a checkpoint whose budget is not stated'}")
+    return f"SFT {spans}, {run['backbone']} backbone, on {' + '.join(trained_on) or 'its'} expert data{wall}"
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 60:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.0f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
 
 
 class GEAAgent:
