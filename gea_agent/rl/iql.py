@@ -48,7 +48,7 @@ with extra_imports("gea-iql"):  # torch, transformers, peft: the 'agent' extra
     from torch import nn
 
     from gea_agent.rl.actor import LORA_TARGET, GEAActorCritic, Sample, Scores
-    from gea_agent.rl.train import LOG_FILE, MODEL_DIR, STATE_DIR, STATE_FILE, Logger, save_state
+    from gea_agent.rl.train import LOG_FILE, MODEL_DIR, STATE_DIR, STATE_FILE, Logger, claim_run_dir, save_state
 
 RECORD_FILE = "iql_run.json"  # in MODEL_DIR: the offline budget behind the checkpoint
 
@@ -259,15 +259,7 @@ def load_actor(config: IQLConfig, num_tasks: int) -> tuple[GEAActorCritic, nn.Mo
 
 def train(config: IQLConfig, log: Any = print) -> Path:
     torch.set_num_threads(config.threads)
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
-    run_file = out / "run.json"
-    if run_file.is_file():
-        previous = json.loads(run_file.read_text())["identity"]
-        if previous != config.identity():
-            changed = sorted(k for k in config.identity() if previous.get(k) != config.identity()[k])
-            raise ValueError(f"{out} holds a run with other settings ({changed}); use another --out")
-    run_file.write_text(json.dumps({"identity": config.identity(), "config": asdict(config)}, indent=1))
+    out = claim_run_dir(config)
 
     # -- data, model, heads, optimiser ---------------------------------------------------------------------
     data = OfflineData(config.data, config.tasks or None)

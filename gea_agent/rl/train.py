@@ -176,8 +176,11 @@ def start_episodes(pool: EnvPool | ProcessEnvPool, actor: GEAActorCritic, specs:
     return first
 
 
-def train(config: RLConfig, log: Any = print) -> Path:
-    torch.set_num_threads(config.threads)
+def claim_run_dir(config: Any) -> Path:
+    """Create ``config.out`` and write its ``run.json``; refuse to resume a run with other settings.
+
+    ``config`` is a trainer's dataclass with ``out`` and ``identity()`` (gea-rl's, gea-iql's).
+    """
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     run_file = out / "run.json"
@@ -187,6 +190,12 @@ def train(config: RLConfig, log: Any = print) -> Path:
             changed = sorted(k for k in config.identity() if previous.get(k) != config.identity()[k])
             raise ValueError(f"{out} holds a run with other settings ({changed}); use another --out")
     run_file.write_text(json.dumps({"identity": config.identity(), "config": asdict(config)}, indent=1))
+    return out
+
+
+def train(config: RLConfig, log: Any = print) -> Path:
+    torch.set_num_threads(config.threads)
+    out = claim_run_dir(config)
 
     # -- model, optimiser, envs --------------------------------------------------------------------------
     actor = load_actor(config)
