@@ -49,6 +49,16 @@ def resolve_checkpoint(scheme: str, arg: str) -> Path:
     )
 
 
+def init_provenance(arg: str) -> dict[str, str | None]:
+    """Where a fine-tune (gea-rl, gea-iql, gea-sft --init) started: the GEA checkpoint's resolved path
+    and its training budget in words, read now (the path may not resolve where the record is read)."""
+    from gea_api.agents import describe_agent
+
+    budget = describe_agent(f"gea:{arg}")
+    return {"init": str(resolve_checkpoint("gea", arg)),
+            "init_training": None if budget.startswith("not stated") else budget}
+
+
 def _names(scheme: str, arg: str) -> list[str]:
     """The shipped names ``arg`` may mean: ``NAME``, ``<scheme>-NAME``, ``checkpoints/<scheme>-NAME``."""
     parts = Path(arg).parts

@@ -333,10 +333,6 @@ def train(config: SFTConfig, log: Any = print) -> Path:
             raise ValueError(f"{out} holds a run with other settings ({changed}); use another --out")
     run_file.write_text(json.dumps({"identity": config.identity(), "config": asdict(config)}, indent=1))
 
-    if config.init:
-        from gea_api.agents import describe_agent
-
-        init_training = describe_agent(f"gea:{init_checkpoint(config)}")  # the base's budget, now (for provenance)
     accelerator = Accelerator(gradient_accumulation_steps=config.grad_accum, cpu=not torch.cuda.is_available(),
                               mixed_precision="bf16" if torch.cuda.is_available() else "no")
     sources = open_sources(config.data)
@@ -345,9 +341,10 @@ def train(config: SFTConfig, log: Any = print) -> Path:
         model = GEAModel.load(out)
     elif config.init:  # fine-tune: tokenizers, vocabulary and architecture are the checkpoint's
         model = load_init(config, sources)
-        model.config = replace(model.config, info={
-            **model.config.info, "trained_on": sorted(sources), "init": str(init_checkpoint(config)),
-            "init_training": None if init_training.startswith("not stated") else init_training})
+        from gea_agent.checkpoints import init_provenance
+
+        model.config = replace(model.config, info={**model.config.info, "trained_on": sorted(sources),
+                                                   **init_provenance(str(init_checkpoint(config)))})
     else:
         model = build_model(config, sources)
     sampler = SpanSampler(sources, weights=parse_weights(config.weights), context=config.context, seed=config.seed,

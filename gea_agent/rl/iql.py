@@ -344,15 +344,12 @@ def train(config: IQLConfig, log: Any = print) -> Path:
                        torch_rng=torch.get_rng_state(), wall_s=wall_s)
 
     # -- the result: a plain GEA checkpoint with LoRA merged in (as gea-rl's) -----------------------------------
-    from gea_agent.checkpoints import resolve_checkpoint
+    from gea_agent.checkpoints import init_provenance, resolve_checkpoint
     from gea_agent.mllm.model import GEAModel
-    from gea_api.agents import describe_agent
 
     merged = actor.merged_model(GEAModel.load(resolve_checkpoint("gea", config.init)))
     merged.save(out / MODEL_DIR)
-    init_training = describe_agent(f"gea:{config.init}")
-    record = {"format": "gea-iql/1", "init": str(resolve_checkpoint("gea", config.init)),
-              "init_training": None if init_training.startswith("not stated") else init_training,
+    record = {"format": "gea-iql/1", **init_provenance(config.init),
               "data": config.data, **data.summary(), "updates": config.updates, "batch_size": config.batch_size,
               "env_steps": 0, "wall_s": round(wall_s, 1), "gamma": config.gamma, "expectile": config.expectile,
               "beta": config.beta, "lora_r": config.lora_r}

@@ -361,15 +361,12 @@ def train(config: RLConfig, log: Any = print) -> Path:
         pool.close()  # the worker processes too, also when training stops with an error
 
     # -- the result: a plain GEA checkpoint with LoRA merged in ---------------------------------------------
-    from gea_agent.checkpoints import resolve_checkpoint
+    from gea_agent.checkpoints import init_provenance, resolve_checkpoint
     from gea_agent.mllm.model import GEAModel
-    from gea_api.agents import describe_agent
 
     merged = actor.merged_model(GEAModel.load(resolve_checkpoint("gea", config.init)))
     merged.save(out / MODEL_DIR)
-    init_training = describe_agent(f"gea:{config.init}")  # now: the init path may not resolve where this is read
-    record = {"format": "gea-rl/1", "init": str(resolve_checkpoint("gea", config.init)),
-              "init_training": None if init_training.startswith("not stated") else init_training,
+    record = {"format": "gea-rl/1", **init_provenance(config.init),
               "env_ids": config.env_ids, "split": config.split, "envs_per_task": config.envs_per_task,
               "updates": config.updates, "env_steps": config.updates * batch_size, "wall_s": round(wall_s, 1),
               "sft_data": config.sft_data, "sft_coef": config.sft_coef if config.sft_data else 0.0,
