@@ -8,6 +8,7 @@ collected here.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -140,3 +141,33 @@ def test_init_refuses_data_it_cannot_encode_and_settings_the_checkpoint_fixes(da
     assert "--backbone test conflicts with --init babyai, whose checkpoint fixes it (tiny)" in capsys.readouterr().err
     assert main(["--init", "no-such-model", "--data", str(data), "--out", str(tmp_path / "d")]) == 2
     assert "no shipped gea checkpoint" in capsys.readouterr().err
+
+
+def test_init_without_an_action_tokenizer_can_be_given_one_for_a_continuous_domain(data, tmp_path):
+    # A warm start: the BabyAI-only checkpoint learns a continuous domain beside BabyAI. Its learned
+    # weights carry over unchanged; the codes get the ids after its text vocabulary, in new rows.
+    from gea_agent.mllm.sft import load_init, with_init_settings
+    from gea_agent.tokenizer import get_config
+    from gea_agent.tokenizer.train import load_actions
+    from gea_agent.tokenizer.train import train as train_tokenizer
+
+    other = continuous_data(tmp_path / "reacher2d")  # the tokenizer keys its statistics by dataset name
+    tokenizer, _ = train_tokenizer(load_actions([other], val_fraction=0.0, log=lambda *a: None),
+                                   get_config("tiny").with_(updates=5), log_every=1000, log=lambda *a: None)
+    tokenizer.save(tmp_path / "tok")
+    settings = config(data, tmp_path / "run", action_tokenizer=str(tmp_path / "tok"))
+    settings = replace(settings, data=[str(data), str(other)])
+    base = GEAModel.load(resolve_checkpoint("gea", "babyai"))
+    warm = load_init(with_init_settings(settings), open_sources(settings.data))
+    codes = warm.action_tokenizer.vocab_range
+    assert codes.start == len(base.text_tokenizer) == base.config.action_token_base
+    rows = warm.backbone.get_input_embeddings().weight
+    assert rows.shape[0] >= codes.stop > base.backbone.get_input_embeddings().weight.shape[0]
+    old = base.backbone.get_input_embeddings().weight
+    assert torch.equal(rows[: old.shape[0]], old)
+    trained = train(settings, log=lambda *a: None)
+    tuned = GEAModel.load(trained)
+    assert tuned.action_tokenizer is not None and tuned.action_tokenizer.vocab_range == codes
+    assert json.loads((trained / "run.json").read_text())["identity"]["action_tokenizer"] == str(tmp_path / "tok")
+    with pytest.raises(ValueError, match="already has an action tokenizer"):
+        tuned.with_action_tokenizer(tokenizer)

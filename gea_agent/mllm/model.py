@@ -391,6 +391,24 @@ class GEAModel(nn.Module):
         config = GEAConfig(backbone=size, context=context, action_token_base=action_token_base)
         return cls(backbone, text_tokenizer, action_tokenizer, config)
 
+    def with_action_tokenizer(self, action_tokenizer: Any, check_texts: Sequence[str] = ()) -> GEAModel:
+        """This model (its weights, shared) given an action tokenizer it lacks, so it can learn a continuous domain.
+
+        The codes take the ids just after the text vocabulary, as :meth:`build` places them; the
+        embedding (tied or not) grows where they do not fit, and the new rows train from transformers'
+        initialisation. A warm start: e.g. the BabyAI-only ``gea:babyai`` fine-tuned on BabyAI +
+        Meta-World (``gea-sft --init babyai --action-tokenizer DIR``).
+        """
+        if self.action_tokenizer is not None:
+            raise ValueError("the model already has an action tokenizer; its codes are part of what it learned")
+        base = len(self.text_tokenizer)
+        action_range = rebased(action_tokenizer, base).vocab_range
+        check_action_range_free(self.text_tokenizer, check_texts, action_range)
+        if action_range.stop > self.backbone.config.text_config.vocab_size:
+            self.backbone.resize_token_embeddings(-(-action_range.stop // 64) * 64)
+        return GEAModel(self.backbone, self.text_tokenizer, action_tokenizer,
+                        replace(self.config, action_token_base=base))
+
     def save(self, directory: str | Path, dtype: torch.dtype | None = None) -> Path:
         """Write the checkpoint (``dtype``: store the backbone's weights in it, e.g. ``torch.bfloat16``)."""
         _quiet_transformers()

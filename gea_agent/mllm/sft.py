@@ -15,7 +15,9 @@ The output directory is a GEA checkpoint (``--agent gea:DIR``) plus ``train_stat
 scheduler, step) and ``train_log.jsonl``. ``--init CHECKPOINT`` (a directory or a shipped name such
 as ``babyai``) fine-tunes that GEA model instead of building one: its text and action tokenizers,
 vocabulary, backbone, context, visual-token mode and frame summary are kept (the paper's "Success
-SFT": GEA-Base fine-tuned on its own successful episodes, docs/rl.md). Sample ``i`` of the stream is a pure function of
+SFT": GEA-Base fine-tuned on its own successful episodes, docs/rl.md); a checkpoint without an
+action tokenizer may be given one with ``--action-tokenizer`` (a warm start onto a continuous
+domain: its codes get new vocabulary rows). Sample ``i`` of the stream is a pure function of
 ``(seed, i)``, so an interrupted run resumes exactly where its last checkpoint stopped.
 """
 
@@ -117,14 +119,18 @@ def with_init_settings(config: SFTConfig) -> SFTConfig:
     """
     if not config.init:
         return config
-    from gea_agent.mllm.model import CONFIG_FILE, GEAConfig
+    from gea_agent.mllm.model import ACTION_TOKENIZER_DIR, CONFIG_FILE, GEAConfig
 
     path = init_checkpoint(config)
     if not (path / CONFIG_FILE).is_file():
         raise FileNotFoundError(f"--init {config.init}: {path} is not a GEA checkpoint (no {CONFIG_FILE})")
     model = GEAConfig.from_dict(json.loads((path / CONFIG_FILE).read_text()))
     size = model.backbone
-    fixed = dict(action_tokenizer=None, backbone=size.name, context=model.context, text_vocab=None,
+    # A checkpoint without an action tokenizer may be given one (GEAModel.with_action_tokenizer);
+    # one that has a tokenizer keeps it.
+    has_tokenizer = (path / ACTION_TOKENIZER_DIR).is_dir()
+    tokenizer = None if has_tokenizer else config.action_tokenizer
+    fixed = dict(action_tokenizer=tokenizer, backbone=size.name, context=model.context, text_vocab=None,
                  image_size=size.image_size, visual_tokens=model.visual_tokens, vision_stem=size.vision_stem,
                  frame_summary=size.frame_summary, patch_size=size.patch_size)
     defaults = SFTConfig(data=[], out="")
@@ -139,6 +145,11 @@ def with_init_settings(config: SFTConfig) -> SFTConfig:
 def load_init(config: SFTConfig, sources: dict[str, Any]) -> GEAModel:
     """The ``--init`` model, after checking that it can encode every action of the data."""
     model = GEAModel.load(init_checkpoint(config))
+    if config.action_tokenizer and model.action_tokenizer is None:
+        from gea_agent.tokenizer import ActionTokenizer
+
+        model = model.with_action_tokenizer(ActionTokenizer.load(config.action_tokenizer),
+                                            check_texts=tokenizer_corpus(sources))
     check_encodable(model, sources, config.init)
     return model
 
