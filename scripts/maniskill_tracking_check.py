@@ -9,17 +9,25 @@ episode's success step and the number of clipped steps.
 tokenizer (``decode(encode(action))``, as ``benchmarks/tokenizer_closed_loop.py`` does on the
 rendering env), and reports both. ``--seeds closed-loop`` uses that benchmark's episodes
 (``episode_seed(0, "maniskill", task, i)`` in the split's seed range) instead of the split's first
-seeds.
+seeds; with ``--split train`` these are ``gea-collect``'s attempts (run seed 0), so
+``--save-actions FILE.npz`` (the tracked episodes that succeed, their actions alone) holds the
+actions ``gea-collect --benchmark maniskill`` records for those attempts, without rendering; the
+tokenizer trainer reads such a file as ``--data``. ``--noise S`` adds a run with Gaussian noise
+(std ``S`` action units) on the arm entries of every tracking action: how much error a task
+tolerates. ``--json FILE`` writes every episode's results, with the per-step action change
+(``errors``: mean |change| of the arm entries at each step) of the transformed runs.
 
 Usage::
 
     OMP_NUM_THREADS=1 python scripts/maniskill_tracking_check.py PickCube 3 [--max-steps 200] \\
-        [--tokenizer runs/tokenizer/continuous-small] [--seeds closed-loop] [--split test]
+        [--tokenizer runs/tokenizer/continuous-small] [--seeds closed-loop] [--split test] \\
+        [--start 0] [--noise 0.02] [--save-actions FILE.npz] [--json FILE]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 import warnings
@@ -53,21 +61,26 @@ def track_plan(plan: list[np.ndarray], sim_seed: int, sim: Any, max_steps: int, 
     sim.reset(seed=sim_seed)
     gap = float(np.abs(ms.sim_state(sim) - planned_start).max())
     step_size = ms.arm_step_size(sim)
-    success, clipped, worst = None, 0, 0.0
+    success, clipped, worst, errors, actions = None, 0, 0.0, [], []
     for step in range(max_steps):
         target = plan[min(step, len(plan) - 1)]
-        raw = (target[:7] - sim.agent.robot.get_qpos()[0, :7].cpu().numpy()) / step_size
+        # float64 as MotionPlanningExpert._track: the same actions as gea-collect's, bit for bit
+        raw = (target[:7] - sim.agent.robot.get_qpos()[0, :7].cpu().numpy().astype(np.float64)) / step_size
         clipped += bool(np.any(np.abs(raw) > 1))
         action = np.append(np.clip(raw, -1, 1), target[7]).astype(np.float32)
         if transform is not None:
             sent = transform(action)
             worst = max(worst, float(np.abs(sent - action).max()))
+            errors.append(round(float(np.abs(sent[:7] - action[:7]).mean()), 5))
             action = sent
+        actions.append(action)
         _, _, _, _, info = sim.step(action)
         if bool(info["success"]):
             success = step + 1
             break
-    return dict(success=success, clipped=clipped, start_gap=gap, max_abs_change=round(worst, 4))
+    return dict(success=success, clipped=clipped, start_gap=gap, max_abs_change=round(worst, 4),
+                mean_abs_change=round(float(np.mean(errors)), 5) if errors else 0.0, errors=errors,
+                actions=np.asarray(actions, np.float32))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -79,6 +92,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", choices=("first", "closed-loop"), default="first",
                         help="the split's first seeds, or tokenizer_closed_loop.py's episodes (default first)")
     parser.add_argument("--tokenizer", help="also run every action through this action tokenizer")
+    parser.add_argument("--start", type=int, default=0, help="first episode index (default 0)")
+    parser.add_argument("--noise", type=float, help="also run with Gaussian noise of this std on the arm actions")
+    parser.add_argument("--save-actions", help="write the successful tracked episodes' actions to this .npz")
+    parser.add_argument("--json", help="write every episode's results (and per-step action changes) here")
     args = parser.parse_args(argv)
     task = ms.TASKS[args.task]
     solve = ms.load_solution(task.solution)
@@ -95,10 +112,17 @@ def main(argv: list[str] | None = None) -> int:
         torch.set_num_threads(1)
         tokenizer = ActionTokenizer.load(args.tokenizer)
         transform = lambda a: tokenizer.decode(tokenizer.encode(a, "maniskill"), "maniskill")  # noqa: E731
-    runs: dict[str, Transform | None] = {"tracked": None} if transform is None else {"tracked": None,
-                                                                                      "tokenized": transform}
+    runs: dict[str, Transform | None] = {"tracked": None}
+    if transform is not None:
+        runs["tokenized"] = transform
+    if args.noise:
+        noise_rng = np.random.default_rng(0)
+        scale = np.append(np.full(7, args.noise), 0.0)
+        runs["noisy"] = lambda a: np.clip(a + noise_rng.standard_normal(8) * scale, -1, 1).astype(np.float32)
     wins = dict.fromkeys(runs, 0)
-    for index in range(args.episodes):
+    saved: list[tuple[str, int, np.ndarray]] = []
+    records: list[dict[str, Any]] = []
+    for index in range(args.start, args.start + args.episodes):
         began = time.perf_counter()
         if args.seeds == "first":
             sim_seed = seeds.start + index
@@ -109,10 +133,26 @@ def main(argv: list[str] | None = None) -> int:
         for name, fn in runs.items():
             result = track_plan(plan, sim_seed, sim, args.max_steps, planner.initial_state, fn)
             wins[name] += result["success"] is not None
+            actions = result.pop("actions")
+            if name == "tracked" and result["success"] is not None:
+                saved.append((args.task, index, actions))
             out[name] = result
-        print(f"{args.task} {args.split} episode {index} (sim seed {sim_seed}): {out} "
+        records.append(dict(episode=index, sim_seed=sim_seed, **out))
+        shown = {k: {n: x for n, x in v.items() if n != "errors"} if isinstance(v, dict) else v for k, v in out.items()}
+        print(f"{args.task} {args.split} episode {index} (sim seed {sim_seed}): {shown} "
               f"({time.perf_counter() - began:.1f} s)", flush=True)
     print(f"{args.task}: " + ", ".join(f"{name} {wins[name]}/{args.episodes}" for name in runs))
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump(dict(task=args.task, split=args.split, seeds=args.seeds, wins=wins, episodes=records), handle)
+    if args.save_actions:
+        if saved:
+            from gea_agent.tokenizer.train import write_action_file
+
+            write_action_file(args.save_actions, "maniskill", saved)
+            print(f"saved {len(saved)} episodes ({sum(len(a) for _, _, a in saved)} actions) to {args.save_actions}")
+        else:
+            print("no successful episode: nothing saved")
     return 0
 
 

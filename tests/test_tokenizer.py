@@ -241,3 +241,76 @@ def test_augment_noise_makes_actions_off_the_training_data_reconstruct_better():
         decoded = stats.normalize(tokenizer.reconstruct(stats.unnormalize(off), "arm7"))
         errors[noise] = float(np.mean((decoded - off) ** 2))
     assert errors[0.1] < 0.8 * errors[0.0], errors
+
+
+def test_an_action_file_reads_like_the_dataset_of_the_same_episodes(tmp_path):
+    # scripts/maniskill_tracking_check.py --save-actions: the actions gea-collect would record, without frames.
+    from gea_agent.tokenizer.train import load_actions, read_action_file, write_action_file
+
+    lengths = [30 + e for e in range(20)]
+    actions, _ = write_continuous_dataset(tmp_path / "arm", lengths, 4, 0)
+    ends = np.cumsum(lengths)
+    episodes = [("task", e, actions[end - n: end]) for e, (n, end) in enumerate(zip(lengths, ends, strict=True))]
+    path = write_action_file(tmp_path / "arm.npz", "arm", episodes)
+    assert [(d, t, e, len(a)) for d, t, e, a in read_action_file(path)] == [("arm", "task", e, n)
+                                                                              for e, n in enumerate(lengths)]
+    from_dir, from_file = load_actions([tmp_path / "arm"], 0.2), load_actions([path], 0.2)
+    assert list(from_file) == ["arm"] and from_file["arm"].episodes == from_dir["arm"].episodes
+    assert 0 < from_file["arm"].episodes[1] < 20  # the same hash split by episode number
+    np.testing.assert_array_equal(from_file["arm"].train, from_dir["arm"].train)
+    np.testing.assert_array_equal(from_file["arm"].heldout, from_dir["arm"].heldout)
+    both = load_actions([tmp_path / "arm", path], 0.2)  # the same dataset name: merged
+    assert len(both["arm"].train) == 2 * len(from_dir["arm"].train)
+    out = tmp_path / "tok"
+    assert main(["--data", str(path), "--config", "tiny", "--updates", "20", "--out", str(out)]) == 0
+    assert ActionTokenizer.load(out).stats["arm"].count == len(load_actions([path], 0.1)["arm"].train)
+    with pytest.raises(ValueError, match="must end in .npz"):
+        write_action_file(tmp_path / "arm.npy", "arm", episodes)
+    with pytest.raises(ValueError, match="same d"):
+        write_action_file(tmp_path / "bad.npz", "arm", [("task", 0, actions[:5]), ("task", 1, actions[:5, :3])])
+    np.savez(tmp_path / "other.npz", actions=actions)
+    with pytest.raises(ValueError, match="not an action file"):
+        read_action_file(tmp_path / "other.npz")
+
+
+def test_mulaw_normalisation_round_trips_and_resolves_small_actions_finer():
+    actions = np.array([[-0.5, 2.0, 1.0], [0.25, -4.0, 1.0], [0.0, 0.0, 1.0]], np.float32)
+    stats = ActionStats.compute(actions, "mulaw", 100.0)
+    y = stats.normalize(actions)
+    # x / max|x| per dimension (zero stays zero, the largest |x| maps to +-1), then companded
+    np.testing.assert_allclose(y[:, 0], [-1.0, np.log1p(50.0) / np.log1p(100.0), 0.0], rtol=1e-6)
+    np.testing.assert_allclose(y[:, 1], [np.log1p(50.0) / np.log1p(100.0), -1.0, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(y[:, 2], [1.0, 1.0, 1.0])
+    grid = np.linspace(-4, 4, 801, dtype=np.float32)[:, None].repeat(3, 1)
+    np.testing.assert_allclose(stats.unnormalize(stats.normalize(grid)), grid, atol=1e-5)
+    # a normalised step of 0.01 moves a small action far less than a large one (minmax: the same everywhere)
+    step = [float(np.abs(stats.unnormalize(np.array([[v + 0.01] * 3])) - stats.unnormalize(np.array([[v] * 3])))[0, 1])
+            for v in (0.0, 0.95)]
+    assert step[0] < step[1] / 50, step
+    restored = ActionStats.from_dict(json.loads(json.dumps(stats.to_dict())))
+    assert restored.mu == 100.0 and restored.to_dict() == stats.to_dict()
+    assert "mu" not in ActionStats.compute(actions, "minmax").to_dict()  # older kinds' files are unchanged
+    assert ActionStats.from_dict(ActionStats.compute(actions, "minmax").to_dict()).mu == 0.0
+    with pytest.raises(ValueError, match="needs mu > 0"):
+        ActionStats.compute(actions, "mulaw")
+    with pytest.raises(ValueError, match="mulaw_mu must be > 0"):
+        TINY.with_(normalization="mulaw", mulaw_mu=0.0)
+
+
+def test_mulaw_tokenizer_decodes_within_the_training_range_and_survives_save_and_load(tmp_path):
+    rng = np.random.default_rng(0)
+    # a closed loop's actions: mostly small corrections, some large moves
+    scale = np.where(rng.random((3000, 1)) < 0.7, 0.02, 0.5)
+    train_actions = (rng.standard_normal((3000, 4)) * scale).astype(np.float32)
+    data = {"arm": ActionData("arm", train_actions, train_actions[:300], (30, 3))}
+    tokenizer, _ = train(data, TINY.with_(normalization="mulaw", updates=100), seed=0, log_every=100,
+                         log=lambda m: None)
+    assert tokenizer.stats["arm"].kind == "mulaw" and tokenizer.stats["arm"].mu == 100.0
+    decoded = tokenizer.decode(np.array([[c, c] for c in range(tokenizer.codebook_size)]), "arm")
+    bound = np.abs(train_actions).max(0)
+    assert np.all(np.abs(decoded) <= bound * (1 + 1e-5))  # clipped to the training range, as minmax
+    tokenizer.save(tmp_path / "tok")
+    loaded = ActionTokenizer.load(tmp_path / "tok")
+    assert loaded.stats["arm"].mu == 100.0 and loaded.config.normalization == "mulaw"
+    np.testing.assert_array_equal(loaded.reconstruct(train_actions[:50], "arm"),
+                                  tokenizer.reconstruct(train_actions[:50], "arm"))

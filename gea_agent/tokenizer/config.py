@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Literal
 
 TokenLayout = Literal["shared", "per_codebook"]
-Normalization = Literal["minmax", "zscore"]
+Normalization = Literal["minmax", "zscore", "mulaw"]
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,10 @@ class TokenizerConfig:
     batch_size: int = 2048  # 256 per GPU x 8
     warmup_fraction: float = 0.1
     normalization: Normalization = "minmax"  # per dataset and dimension, to [-1, 1] (ours)
+    # "mulaw" (ours): x / max|x| per dimension, then mu-law companding sign(z) ln(1 + mu |z|) / ln(1 + mu),
+    # so a code's reach grows with the action's size: small actions (a closed loop's fine corrections,
+    # ManiSkill's insertions) decode finer, large ones coarser. mulaw_mu is used by it alone.
+    mulaw_mu: float = 100.0
     balance: Literal["dataset", "action"] = "dataset"  # batches: datasets equally, or actions equally
     # Gaussian noise (std, normalised units) added to a random half of each batch's actions, input
     # and target alike (ours): the codes then also cover the neighbourhood of the expert's actions,
@@ -51,8 +55,10 @@ class TokenizerConfig:
     def __post_init__(self) -> None:
         if self.token_layout not in ("shared", "per_codebook"):
             raise ValueError(f"token_layout must be 'shared' or 'per_codebook', got {self.token_layout!r}")
-        if self.normalization not in ("minmax", "zscore"):
-            raise ValueError(f"normalization must be 'minmax' or 'zscore', got {self.normalization!r}")
+        if self.normalization not in ("minmax", "zscore", "mulaw"):
+            raise ValueError(f"normalization must be 'minmax', 'zscore' or 'mulaw', got {self.normalization!r}")
+        if self.mulaw_mu <= 0:
+            raise ValueError(f"mulaw_mu must be > 0, got {self.mulaw_mu}")
         if self.augment_noise < 0:
             raise ValueError(f"augment_noise must be >= 0, got {self.augment_noise}")
         if self.num_layers < 1 or self.num_codebooks < 1 or self.codebook_size < 2:

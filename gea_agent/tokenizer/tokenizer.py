@@ -37,46 +37,64 @@ class ActionStats:
     """Per-dimension statistics of one dataset's training actions (the normaliser)."""
 
     dim: int
-    kind: str  # "minmax" | "zscore"
+    kind: str  # "minmax" | "zscore" | "mulaw"
     low: np.ndarray
     high: np.ndarray
     mean: np.ndarray
     std: np.ndarray
     count: int
+    mu: float = 0.0  # the companding constant of "mulaw"
 
     @classmethod
-    def compute(cls, actions: np.ndarray, kind: str) -> ActionStats:
+    def compute(cls, actions: np.ndarray, kind: str, mu: float = 0.0) -> ActionStats:
         actions = np.asarray(actions, dtype=np.float64)
         if actions.ndim != 2 or len(actions) == 0:
             raise ValueError(f"need a non-empty (N, d) array of actions, got shape {actions.shape}")
         if not np.all(np.isfinite(actions)):
             raise ValueError("actions must be finite")
+        if kind == "mulaw" and not mu > 0:
+            raise ValueError(f"mulaw normalisation needs mu > 0, got {mu}")
         return cls(actions.shape[1], kind, actions.min(0), actions.max(0), actions.mean(0), actions.std(0),
-                   len(actions))
+                   len(actions), float(mu) if kind == "mulaw" else 0.0)
+
+    @property
+    def bounded(self) -> bool:
+        """Whether the training actions normalise into [-1, 1] (what decoding clips to)."""
+        return self.kind in ("minmax", "mulaw")
 
     def _scale(self) -> tuple[np.ndarray, np.ndarray]:
-        """``normalised = (x - center) / half_range``; constant dimensions get scale 1."""
+        """``normalised = (x - center) / half_range`` (mulaw: ``x / max|x|``, then companded);
+        constant dimensions get scale 1."""
         if self.kind == "minmax":
             center, scale = (self.high + self.low) / 2, (self.high - self.low) / 2
+        elif self.kind == "mulaw":
+            center, scale = np.zeros_like(self.low), np.maximum(np.abs(self.low), np.abs(self.high))
         else:
             center, scale = self.mean, self.std
         return center, np.where(scale > EPS, scale, 1.0)
 
     def normalize(self, actions: np.ndarray) -> np.ndarray:
         center, scale = self._scale()
-        return ((np.asarray(actions, np.float64) - center) / scale).astype(np.float32)
+        z = (np.asarray(actions, np.float64) - center) / scale
+        if self.kind == "mulaw":
+            z = np.sign(z) * np.log1p(self.mu * np.abs(z)) / np.log1p(self.mu)
+        return z.astype(np.float32)
 
     def unnormalize(self, values: np.ndarray) -> np.ndarray:
         center, scale = self._scale()
-        return (np.asarray(values, np.float64) * scale + center).astype(np.float32)
+        z = np.asarray(values, np.float64)
+        if self.kind == "mulaw":
+            z = np.sign(z) * np.expm1(np.abs(z) * np.log1p(self.mu)) / self.mu
+        return (z * scale + center).astype(np.float32)
 
     def to_dict(self) -> dict[str, Any]:
-        return dict(dim=self.dim, kind=self.kind, count=self.count,
+        extra = dict(mu=self.mu) if self.kind == "mulaw" else {}  # files of the other kinds stay as they were
+        return dict(dim=self.dim, kind=self.kind, count=self.count, **extra,
                     **{k: getattr(self, k).tolist() for k in ("low", "high", "mean", "std")})
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ActionStats:
-        return cls(dim=int(data["dim"]), kind=data["kind"], count=int(data["count"]),
+        return cls(dim=int(data["dim"]), kind=data["kind"], count=int(data["count"]), mu=float(data.get("mu", 0.0)),
                    **{k: np.asarray(data[k], dtype=np.float64) for k in ("low", "high", "mean", "std")})
 
 
@@ -148,7 +166,7 @@ class ActionTokenizer:
         """Codes ``(B, M)`` (or ``(M,)``) -> float32 actions ``(B, action_dim)`` of ``dataset``.
 
         ``action_dim`` defaults to the dataset's; ``clip`` limits the output to the range its
-        training actions spanned (minmax normalisation) before un-normalising.
+        training actions spanned (minmax and mulaw normalisation) before un-normalising.
         """
         array = codes.detach().cpu().numpy() if isinstance(codes, torch.Tensor) else np.asarray(codes)
         single = array.ndim == 1
@@ -162,7 +180,7 @@ class ActionTokenizer:
         values = self.model.decode(torch.from_numpy(array.astype(np.int64))).cpu().numpy()
         out = values[:, : max(action_dim, stats.dim)]
         real = out[:, : stats.dim]
-        if clip and stats.kind == "minmax":
+        if clip and stats.bounded:
             real = np.clip(real, -1.0, 1.0)
         out = np.concatenate([stats.unnormalize(real), out[:, stats.dim:]], axis=1)[:, :action_dim]
         out = out.astype(np.float32)

@@ -5,12 +5,12 @@ Usage::
     python -m gea_agent.tokenizer.train --data runs/data/metaworld-train [DIR ...] --config small \\
         --out runs/tokenizer/small [--updates N] [--seed 0] [--threads 1] [--val-fraction 0.1]
 
-Every dataset directory (GEA, LeRobot or RLDS export; see :mod:`gea_api.datasets.loader`) is
-read for its actions only; directories with the same dataset name are merged. Text-action
-datasets are skipped. A fixed fraction of each dataset's *episodes* (chosen by a hash of
-dataset/task/episode, see :func:`is_heldout`) is held out: normalisation statistics come from
-the rest, and the log reports reconstruction MSE on the held-out actions (in normalised units,
-the real dimensions only) per dataset. The tokenizer is saved to ``--out`` with
+Every dataset directory (GEA, LeRobot or RLDS export; see :mod:`gea_api.datasets.loader`), or
+action-only ``.npz`` file (:func:`write_action_file`), is read for its actions only; sources with
+the same dataset name are merged. Text-action datasets are skipped. A fixed fraction of each
+dataset's *episodes* (chosen by a hash of dataset/task/episode, see :func:`is_heldout`) is held
+out: normalisation statistics come from the rest, and the log reports reconstruction MSE on the
+held-out actions (in normalised units, the real dimensions only) per dataset. The tokenizer is saved to ``--out`` with
 ``train_log.jsonl`` and ``metrics.json``.
 """
 
@@ -57,6 +57,11 @@ def load_actions(paths: Sequence[str | Path], val_fraction: float = 0.1, log: An
 
     by_task: dict[tuple[str, str], dict[str, list[np.ndarray]]] = {}
     for path in paths:
+        if str(path).endswith(".npz"):
+            for dataset, task, episode, actions in read_action_file(path):
+                split = "heldout" if is_heldout(dataset, task, episode, val_fraction) else "train"
+                by_task.setdefault((dataset, task), {"train": [], "heldout": []})[split].append(actions)
+            continue
         source = open_source(path)
         for index, ref in enumerate(source.refs):
             spec = source.spec_of(ref)
@@ -81,6 +86,42 @@ def load_actions(paths: Sequence[str | Path], val_fraction: float = 0.1, log: An
     return data
 
 
+ACTION_FILE_KEYS = ("dataset", "task", "episode", "length", "actions")
+
+
+def write_action_file(path: str | Path, dataset: str, episodes: Sequence[tuple[str, int, np.ndarray]]) -> Path:
+    """Save episodes' continuous actions alone, ``(task, episode number, actions (T, d))`` each, as an
+    ``.npz`` that ``--data`` reads like a dataset directory of those episodes (for action-only
+    collections, e.g. ``scripts/maniskill_tracking_check.py --save-actions``: no frames)."""
+    path = Path(path)
+    if path.suffix != ".npz":
+        raise ValueError(f"an action file must end in .npz, got {path}")
+    if not episodes:
+        raise ValueError("no episodes to save")
+    arrays = [np.asarray(a, np.float32) for _, _, a in episodes]
+    if any(a.ndim != 2 or a.shape[1] != arrays[0].shape[1] or len(a) == 0 for a in arrays):
+        raise ValueError("every episode needs a non-empty (T, d) array of actions with the same d")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, dataset=np.asarray(dataset), task=np.asarray([t for t, _, _ in episodes]),
+             episode=np.asarray([e for _, e, _ in episodes], np.int64),
+             length=np.asarray([len(a) for a in arrays], np.int64), actions=np.concatenate(arrays))
+    return path
+
+
+def read_action_file(path: str | Path) -> list[tuple[str, str, int, np.ndarray]]:
+    """``(dataset, task, episode, actions)`` of every episode of a :func:`write_action_file` file."""
+    with np.load(path, allow_pickle=False) as f:
+        missing = [k for k in ACTION_FILE_KEYS if k not in f.files]
+        if missing:
+            raise ValueError(f"{path}: not an action file, missing {missing}")
+        dataset, length, actions = str(f["dataset"]), f["length"], f["actions"].astype(np.float32)
+        if length.sum() != len(actions) or len(length) != len(f["task"]) or len(length) != len(f["episode"]):
+            raise ValueError(f"{path}: episode lengths {int(length.sum())} do not match {len(actions)} actions")
+        ends = np.cumsum(length)
+        return [(dataset, str(t), int(e), actions[end - n: end])
+                for t, e, n, end in zip(f["task"], f["episode"], length, ends, strict=True)]
+
+
 def _group_by_dataset(by_task: dict[tuple[str, str], dict[str, list[np.ndarray]]]) -> dict[str, dict[str, list]]:
     """One normaliser per dataset; a dataset whose tasks differ in action dim (dm-control: one
     embodiment per task) gets one per task, keyed ``dataset/task`` (``ActionTokenizer.dataset_key``)."""
@@ -98,11 +139,11 @@ def _group_by_dataset(by_task: dict[tuple[str, str], dict[str, list[np.ndarray]]
 
 def augment(x: np.ndarray, mask: np.ndarray, noise: float, normalization: str, rng: np.random.Generator) -> np.ndarray:
     """``x`` with Gaussian noise (std ``noise``) on the real dims of a random half of its rows;
-    clipped to [-1, 1] under minmax normalisation (the range decoding clips to)."""
+    clipped to [-1, 1] under minmax and mulaw normalisation (the range decoding clips to)."""
     noisy = rng.random(len(x)) < 0.5
     out = x.copy()
     out[noisy] += (rng.standard_normal(x[noisy].shape) * noise).astype(np.float32) * mask[noisy]
-    return np.clip(out, -1.0, 1.0) if normalization == "minmax" else out
+    return np.clip(out, -1.0, 1.0) if normalization in ("minmax", "mulaw") else out
 
 
 def lr_factor(step: int, total: int, warmup_fraction: float) -> float:
@@ -152,7 +193,8 @@ def train(data: dict[str, ActionData], config: TokenizerConfig, seed: int = 0, l
     """Fit normalisers on the train actions, then the RVQ autoencoder; return it and the log."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    stats = {name: ActionStats.compute(item.train, config.normalization) for name, item in data.items()}
+    stats = {name: ActionStats.compute(item.train, config.normalization, config.mulaw_mu)
+             for name, item in data.items()}
     tokenizer = ActionTokenizer(config, stats)
     model = tokenizer.model
     prepared = {name: tokenizer.prepare(item.train, name) for name, item in data.items()}
@@ -220,7 +262,8 @@ def train(data: dict[str, ActionData], config: TokenizerConfig, seed: int = 0, l
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m gea_agent.tokenizer.train", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--data", nargs="+", required=True, help="dataset directories")
+    parser.add_argument("--data", nargs="+", required=True,
+                        help="dataset directories or action-only .npz files (write_action_file)")
     parser.add_argument("--config", default="small", choices=sorted(CONFIGS))
     parser.add_argument("--out", required=True, help="output directory of the tokenizer")
     parser.add_argument("--updates", type=int, help="override the config's number of updates")
@@ -228,6 +271,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lr", type=float, help="override the config's learning rate")
     parser.add_argument("--augment-noise", type=float,
                         help="override the config's augment_noise (normalised std on half of each batch)")
+    parser.add_argument("--num-codebooks", type=int, help="override the config's codebooks (tokens per action)")
+    parser.add_argument("--codebook-size", type=int, help="override the config's codes per codebook")
+    parser.add_argument("--normalization", choices=("minmax", "zscore", "mulaw"),
+                        help="override the config's normalisation (mulaw: finer codes for small actions)")
+    parser.add_argument("--mulaw-mu", type=float, help="override the config's mulaw_mu (with --normalization mulaw)")
     parser.add_argument("--max-action-dim", type=int, help="pad actions to this many dims (default: config/data)")
     parser.add_argument("--val-fraction", type=float, default=0.1, help="held-out share of episodes (default 0.1)")
     parser.add_argument("--seed", type=int, default=0)
@@ -237,7 +285,9 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads))
     torch.set_num_threads(args.threads)
     config = get_config(args.config).with_(updates=args.updates, batch_size=args.batch_size, lr=args.lr,
-                                           max_action_dim=args.max_action_dim, augment_noise=args.augment_noise)
+                                           max_action_dim=args.max_action_dim, augment_noise=args.augment_noise,
+                                           normalization=args.normalization, mulaw_mu=args.mulaw_mu,
+                                           num_codebooks=args.num_codebooks, codebook_size=args.codebook_size)
     data = load_actions(args.data, args.val_fraction)
     for name, item in data.items():
         print(f"{name}: {len(item.train)} train / {len(item.heldout)} held-out actions "
