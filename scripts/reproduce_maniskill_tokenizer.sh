@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Reproduces docs/tokenizer.md "ManiSkill in pd_joint_delta_pos (#19 item 1)" on one CPU core, state-only
-# (no rendering): the train split's expert actions (gea-collect's attempts, run seed 0, without frames),
+# (no rendering) but for one rendering cross-check: the train split's expert actions (gea-collect's attempts, run seed 0, without frames),
 # a ManiSkill-only tokenizer (small config, --augment-noise 0.2), the closed loop raw vs tokenized on the
 # test split's closed-loop episodes, and how much i.i.d. action noise the two insertion tasks tolerate.
-# Stages: data | train | eval | noise (default: all). About 35 min at load ~2 (the eval stage ~15 of them).
+# Stages: data | train | eval | noise (default: all). Measured stage by stage on one core at load ~2: data 5 min,
+# train 2, eval 6 + 5 (more insertion episodes) + 5 (rendering), noise 6.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=.venv/bin/python
@@ -33,6 +34,12 @@ if [[ $STAGE == all || $STAGE == eval ]]; then
     task=${spec%%:*} n=${spec##*:}
     $PY $CHECK "$task" "$n" --seeds closed-loop --tokenizer $TOK --json "$TOK/$task-n$n.json" | tail -1
   done
+  # more episodes of the two insertion tasks: test episodes 30-59 and 40-79
+  $PY $CHECK PegInsertionSide 30 --start 30 --seeds closed-loop --tokenizer $TOK --json $TOK/PegInsertionSide-s30-n30.json | tail -1
+  $PY $CHECK PlugCharger 40 --start 40 --seeds closed-loop --tokenizer $TOK --json $TOK/PlugCharger-s40-n40.json | tail -1
+  # the rendering benchmark on three episodes of each (the same outcomes and steps as the state-only rows)
+  $PY benchmarks/tokenizer_closed_loop.py --tokenizer $TOK --benchmark maniskill --tasks PegInsertionSide PlugCharger \
+    --episodes 3 --render-size 32 --json $TOK/closed-loop-render.json | tail -2
 fi
 
 if [[ $STAGE == all || $STAGE == noise ]]; then
