@@ -1,6 +1,6 @@
 # GEA Suite: `make setup` installs everything (venv at .venv/, Debian packages for headless
 # rendering), `make test` runs the default test suite, `make demo` runs the smoke leaderboard
-# (expert, the embedded GEA gea:babyai, an SB3 PPO specialist, random).
+# (expert, the embedded GEA gea:generalist, an SB3 PPO specialist, random).
 VENV ?= .venv
 PY := $(VENV)/bin/python
 EXTRAS ?= all,dev
@@ -32,10 +32,10 @@ lint:
 demo:
 	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent expert --suite smoke --out runs/smoke-expert
 	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent random --suite smoke --out runs/smoke-random
-	# The embedded GEA that sees is BabyAI-only (gea:babyai); on the smoke suite's other domains it has no
-	# action statistics and its episodes are recorded as errors until the generalist (issue #15) ships.
-	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent gea:babyai --label "GEA (BabyAI)" --suite smoke \
-		--batch-size 2 --out runs/smoke-gea
+	# The embedded GEA generalist (gea:generalist) was trained on BabyAI + Meta-World; on the smoke suite's
+	# Home tasks it has no data (no action statistics) and its episodes there are recorded as errors.
+	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent gea:generalist --label "GEA (BabyAI + Meta-World)" \
+		--suite smoke --batch-size 2 --out runs/smoke-gea
 	# The SB3 specialist knows one level only (gea_agent/checkpoints/sb3-babyai-GoToRedBallNoDists-ppo).
 	$(VENV)/bin/gea-leaderboard run --agent sb3:babyai-GoToRedBallNoDists-ppo,sample --label "PPO (SB3)" \
 		--benchmarks babyai --tasks GoToRedBallNoDists --episodes 2 --out runs/smoke-ppo

@@ -92,6 +92,20 @@ if [[ $STAGE == all || $STAGE == summary ]]; then
     --workers 2 --batch-size 10 --video-episodes 0 --out runs/lb/fs-cnn-babyai-17x100
 fi
 
+# Session 8: the generalist as a warm start. gea:babyai (the summary stage's fs-cnn-babyai, shipped) is
+# given Meta-World's compact tokenizer (new vocabulary rows) and trained on BabyAI + Meta-World, BabyAI
+# weighted 2:1, 10,000 x 16 spans at lr 5e-4 (~50 min on one core beside other jobs). Needs the
+# summary stage's Meta-World data and tokenizer.
+if [[ $STAGE == warm ]]; then
+  $BIN/gea-sft --init babyai --action-tokenizer runs/tokenizer/metaworld-compact-128 \
+    --data runs/data/babyai-train-128 runs/data/metaworld-train-128 \
+    --val-data runs/data/babyai-heldout-128 runs/data/metaworld-heldout-128 \
+    --weights babyai=2 --steps 10000 --batch-size 16 --lr 5e-4 --warmup-fraction 0.02 \
+    --log-every 250 --save-every 1000 --val-every 1000 --val-samples 256 --out runs/gea/warm-generalist
+  $BIN/gea-leaderboard run --agent gea:runs/gea/warm-generalist --benchmarks babyai --tasks $SIX --episodes 20 \
+    --split test --workers 1 --batch-size 10 --video-episodes 0 --out runs/lb/warm-generalist-six
+fi
+
 if [[ $STAGE == long ]]; then
   $BIN/gea-sft --data runs/data/babyai-train-128 --val-data runs/data/babyai-heldout-128 "${COMMON[@]}" \
     --vision-stem conv --steps 40000 --lr 2e-3 --warmup-fraction 0.01 --val-every 500 --val-samples 256 \

@@ -367,3 +367,23 @@ def test_the_shipped_babyai_model_sees_its_frames(make_env):
         successes += bool(info["success"])
     assert visual_token_stats(visual_tokens(agent.policy.model, observed)).within_frame_cosine < 0.5
     assert successes >= 6  # measured 10/10 (session 6); the leaderboard's 20 test episodes: 90%
+
+
+def test_the_shipped_generalist_sees_in_babyai_and_acts_in_metaworld(tmp_path):
+    """gea:generalist (scripts/reproduce_gea_grounding.sh warm): gea:babyai given Meta-World's tokenizer and
+    trained on both. On GoToObj (random: 5%) it finds the object; on button-press-wall, which random
+    never solves (docs/gea.md), it presses the button (measured 2/2 test episodes in 57 and 62 steps)."""
+    pytest.importorskip("metaworld", reason="needs the metaworld extra: pip install -e '.[metaworld]'")
+    from leaderboard.cli import main as leaderboard
+
+    def successes(benchmark: str, task: str, episodes: int) -> list[bool]:
+        out = tmp_path / task
+        assert leaderboard(["run", "--agent", "gea:generalist", "--benchmarks", benchmark, "--tasks", task,
+                            "--episodes", str(episodes), "--split", "test", "--workers", "1", "--batch-size",
+                            str(episodes), "--video-episodes", "0", "--out", str(out)]) == 0
+        records = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+        assert [r["status"] for r in records] == ["ok"] * episodes
+        return [bool(r["success"]) for r in records]
+
+    assert sum(successes("babyai", "GoToObj", 10)) >= 6  # the leaderboard's 20 test episodes: 85%
+    assert sum(successes("metaworld", "button-press-wall", 2)) >= 1
