@@ -145,7 +145,7 @@ def with_init_settings(config: SFTConfig) -> SFTConfig:
 def load_init(config: SFTConfig, sources: dict[str, Any]) -> GEAModel:
     """The ``--init`` model, after checking that it can encode every action of the data."""
     model = GEAModel.load(init_checkpoint(config))
-    if config.action_tokenizer and model.action_tokenizer is None:
+    if config.action_tokenizer:  # with_init_settings lets one through only for a checkpoint without one
         from gea_agent.tokenizer import ActionTokenizer
 
         model = model.with_action_tokenizer(ActionTokenizer.load(config.action_tokenizer),

@@ -16,6 +16,9 @@ from typing import Any, Literal
 
 TokenLayout = Literal["shared", "per_codebook"]
 Normalization = Literal["minmax", "zscore", "mulaw"]
+NORMALIZATIONS: tuple[str, ...] = ("minmax", "zscore", "mulaw")
+# The kinds whose training actions normalise into [-1, 1]: decoding and noise augmentation clip to it.
+BOUNDED_NORMALIZATIONS: tuple[str, ...] = ("minmax", "mulaw")
 
 
 @dataclass(frozen=True)
@@ -55,7 +58,7 @@ class TokenizerConfig:
     def __post_init__(self) -> None:
         if self.token_layout not in ("shared", "per_codebook"):
             raise ValueError(f"token_layout must be 'shared' or 'per_codebook', got {self.token_layout!r}")
-        if self.normalization not in ("minmax", "zscore", "mulaw"):
+        if self.normalization not in NORMALIZATIONS:
             raise ValueError(f"normalization must be 'minmax', 'zscore' or 'mulaw', got {self.normalization!r}")
         if self.mulaw_mu <= 0:
             raise ValueError(f"mulaw_mu must be > 0, got {self.mulaw_mu}")

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from gea_agent.tokenizer.config import TokenizerConfig
+from gea_agent.tokenizer.config import BOUNDED_NORMALIZATIONS, TokenizerConfig
 from gea_agent.tokenizer.model import RVQAutoencoder
 
 FORMAT = "gea-action-tokenizer/1"
@@ -60,7 +60,7 @@ class ActionStats:
     @property
     def bounded(self) -> bool:
         """Whether the training actions normalise into [-1, 1] (what decoding clips to)."""
-        return self.kind in ("minmax", "mulaw")
+        return self.kind in BOUNDED_NORMALIZATIONS
 
     def _scale(self) -> tuple[np.ndarray, np.ndarray]:
         """``normalised = (x - center) / half_range`` (mulaw: ``x / max|x|``, then companded);

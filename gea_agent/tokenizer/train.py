@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from gea_agent.tokenizer.config import CONFIGS, TokenizerConfig, get_config
+from gea_agent.tokenizer.config import BOUNDED_NORMALIZATIONS, CONFIGS, NORMALIZATIONS, TokenizerConfig, get_config
 from gea_agent.tokenizer.tokenizer import ActionStats, ActionTokenizer
 
 
@@ -143,7 +143,7 @@ def augment(x: np.ndarray, mask: np.ndarray, noise: float, normalization: str, r
     noisy = rng.random(len(x)) < 0.5
     out = x.copy()
     out[noisy] += (rng.standard_normal(x[noisy].shape) * noise).astype(np.float32) * mask[noisy]
-    return np.clip(out, -1.0, 1.0) if normalization in ("minmax", "mulaw") else out
+    return np.clip(out, -1.0, 1.0) if normalization in BOUNDED_NORMALIZATIONS else out
 
 
 def lr_factor(step: int, total: int, warmup_fraction: float) -> float:
@@ -273,7 +273,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="override the config's augment_noise (normalised std on half of each batch)")
     parser.add_argument("--num-codebooks", type=int, help="override the config's codebooks (tokens per action)")
     parser.add_argument("--codebook-size", type=int, help="override the config's codes per codebook")
-    parser.add_argument("--normalization", choices=("minmax", "zscore", "mulaw"),
+    parser.add_argument("--normalization", choices=NORMALIZATIONS,
                         help="override the config's normalisation (mulaw: finer codes for small actions)")
     parser.add_argument("--mulaw-mu", type=float, help="override the config's mulaw_mu (with --normalization mulaw)")
     parser.add_argument("--max-action-dim", type=int, help="pad actions to this many dims (default: config/data)")
