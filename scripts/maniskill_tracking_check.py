@@ -3,7 +3,10 @@
 For each episode: plan with ManiSkill's motion-planning solution on a ``pd_joint_pos`` copy (as
 ``MotionPlanningExpert`` does), then drive a second, ``pd_joint_delta_pos`` copy with the tracking
 action (planned target - joint position) / 0.1 rad, clipped, and report the plan's and the tracked
-episode's success step and the number of clipped steps.
+episode's success step and the number of clipped steps. On the tasks in ``ms.REPLAN``
+(PlugCharger) the targets come from the re-planning expert instead (``ms.ReplanningTracker`` on the
+driven copy, as the gea env's expert runs it); ``--expert plan`` tracks the reset plan on every
+task, i.e. the expert before re-planning, for comparisons on the same episodes.
 
 ``--tokenizer DIR`` also drives the plan a second time with every action passed through the action
 tokenizer (``decode(encode(action))``, as ``benchmarks/tokenizer_closed_loop.py`` does on the
@@ -21,7 +24,7 @@ Usage::
 
     OMP_NUM_THREADS=1 python scripts/maniskill_tracking_check.py PickCube 3 [--max-steps 200] \\
         [--tokenizer runs/tokenizer/continuous-small] [--seeds closed-loop] [--split test] \\
-        [--start 0] [--noise 0.02] [--save-actions FILE.npz] [--json FILE]
+        [--start 0] [--noise 0.02] [--save-actions FILE.npz] [--json FILE] [--expert auto|plan]
 """
 
 from __future__ import annotations
@@ -54,16 +57,28 @@ def plan_episode(task: str, sim_seed: int, planner: ms._ActionRecorder, solve: A
     return planner.actions or [np.append(planner.unwrapped.agent.robot.get_qpos()[0, :7].cpu().numpy(), 1.0)]
 
 
-def track_plan(plan: list[np.ndarray], sim_seed: int, sim: Any, max_steps: int, planned_start: np.ndarray,
-               transform: Transform | None = None) -> dict[str, Any]:
+Targets = Callable[[int], np.ndarray]  # env step -> the expert's pd_joint_pos target for it
+
+
+def track_plan(plan: list[np.ndarray] | None, sim_seed: int, sim: Any, max_steps: int, planned_start: np.ndarray,
+               transform: Transform | None = None, replan: ms.Replan | None = None) -> dict[str, Any]:
     """Success step (None: none within ``max_steps``), clipped steps, the start state's gap to the
-    planning copy's and the largest action change ``transform`` made (the tokenizer's error)."""
+    planning copy's and the largest action change ``transform`` made (the tokenizer's error).
+
+    The targets are the reset plan's (``plan``), or, with ``replan``, the re-planning expert's
+    (``ms.ReplanningTracker`` on this sim, as ``MotionPlanningExpert`` runs it)."""
     sim.reset(seed=sim_seed)
     gap = float(np.abs(ms.sim_state(sim) - planned_start).max())
+    if replan is not None:
+        tracker = ms.ReplanningTracker(sim, replan)
+        targets: Targets = tracker.target
+    else:
+        assert plan is not None
+        targets = lambda step: plan[min(step, len(plan) - 1)]  # noqa: E731
     step_size = ms.arm_step_size(sim)
     success, clipped, worst, errors, actions = None, 0, 0.0, [], []
     for step in range(max_steps):
-        target = plan[min(step, len(plan) - 1)]
+        target = targets(step)
         # float64 as MotionPlanningExpert._track: the same actions as gea-collect's, bit for bit
         raw = (target[:7] - sim.agent.robot.get_qpos()[0, :7].cpu().numpy().astype(np.float64)) / step_size
         clipped += bool(np.any(np.abs(raw) > 1))
@@ -78,9 +93,12 @@ def track_plan(plan: list[np.ndarray], sim_seed: int, sim: Any, max_steps: int, 
         if bool(info["success"]):
             success = step + 1
             break
-    return dict(success=success, clipped=clipped, start_gap=gap, max_abs_change=round(worst, 4),
-                mean_abs_change=round(float(np.mean(errors)), 5) if errors else 0.0, errors=errors,
-                actions=np.asarray(actions, np.float32))
+    out = dict(success=success, clipped=clipped, start_gap=gap, max_abs_change=round(worst, 4),
+               mean_abs_change=round(float(np.mean(errors)), 5) if errors else 0.0, errors=errors,
+               actions=np.asarray(actions, np.float32))
+    if replan is not None and tracker.failure:
+        out["planning_failed"] = tracker.failure
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -96,8 +114,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise", type=float, help="also run with Gaussian noise of this std on the arm actions")
     parser.add_argument("--save-actions", help="write the successful tracked episodes' actions to this .npz")
     parser.add_argument("--json", help="write every episode's results (and per-step action changes) here")
+    parser.add_argument("--expert", choices=("auto", "plan"), default="auto",
+                        help="auto: the domain's expert (re-planning on the tasks in ms.REPLAN); "
+                             "plan: track the reset plan on every task (the expert before re-planning)")
     args = parser.parse_args(argv)
     task = ms.TASKS[args.task]
+    replan = ms.REPLAN.get(args.task) if args.expert == "auto" else None
     solve = ms.load_solution(task.solution)
     planner = ms._ActionRecorder(ms.make_maniskill_sim(task.env_id, "state"))
     sim = gym.make(task.env_id, obs_mode="state", control_mode="pd_joint_delta_pos", sim_backend="cpu",
@@ -131,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
         plan = plan_episode(args.task, sim_seed, planner, solve)
         out: dict[str, Any] = dict(plan_success=planner.first_success)
         for name, fn in runs.items():
-            result = track_plan(plan, sim_seed, sim, args.max_steps, planner.initial_state, fn)
+            result = track_plan(plan, sim_seed, sim, args.max_steps, planner.initial_state, fn, replan)
             wins[name] += result["success"] is not None
             actions = result.pop("actions")
             if name == "tracked" and result["success"] is not None:
@@ -144,7 +166,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.task}: " + ", ".join(f"{name} {wins[name]}/{args.episodes}" for name in runs))
     if args.json:
         with open(args.json, "w") as handle:
-            json.dump(dict(task=args.task, split=args.split, seeds=args.seeds, wins=wins, episodes=records), handle)
+            json.dump(dict(task=args.task, split=args.split, seeds=args.seeds, expert=args.expert, wins=wins,
+                           episodes=records), handle)
     if args.save_actions:
         if saved:
             from gea_agent.tokenizer.train import write_action_file

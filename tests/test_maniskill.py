@@ -227,6 +227,13 @@ def test_open_loop_expert_refuses_an_episode_it_did_not_drive(push_abs):
         expert.act(obs)
 
 
+def test_only_the_relative_plug_charger_expert_replans(make_env):
+    # pd_joint_pos keeps the open-loop replay of the reset plan; PushCube tracks its reset plan.
+    for task, mode, replans in [("PlugCharger", "pd_joint_pos", False), ("PlugCharger", "pd_joint_delta_pos", True)]:
+        env = make_or_skip(make_env, f"gea/ManiSkill-{task}-v0", control_mode=mode, render_size=(16, 16))
+        assert gea_envs.make_expert(env).replanning is replans
+
+
 def test_expert_before_reset_is_a_clear_error(make_env):
     env = make_or_skip(make_env, PUSH)
     with pytest.raises(RuntimeError, match="reset the env before asking the expert"):
@@ -250,8 +257,9 @@ def test_expert_replay_reproduces_the_plan_on_every_task(make_env, run_expert, t
         # Tracking, while no action was clipped, sets the planned drive targets up to float
         # rounding (q + 0.1 * (q* - q) / 0.1): the same outcome, but the step may differ by 1-2
         # (2 of 20 PushCube seeds in scripts/maniskill_tracking_check.py).
+        # A re-planning expert (PlugCharger in pd_joint_delta_pos) has no reset plan to compare with.
         planned = expert.plan_success_step
-        if control_mode == "pd_joint_pos" or expert.clipped_steps == 0:
+        if control_mode == "pd_joint_pos" or (expert.clipped_steps == 0 and not expert.replanning):
             assert info["success"] == (planned is not None and planned <= 200), f"{task} seed {seed}"
         if control_mode == "pd_joint_pos":
             assert not info["success"] or steps == planned, f"{task} seed {seed}"

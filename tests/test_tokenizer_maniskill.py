@@ -55,3 +55,23 @@ def test_saved_actions_equal_the_rendering_envs_expert_episode(tmp_path, make_en
     noisy = results["noisy"]  # noise std 0.01 on the 7 arm entries: mean |change| ~0.008
     assert len(noisy["errors"]) == (noisy["success"] or 200) and 0.004 < noisy["mean_abs_change"] < 0.012
     assert load_actions([out], 0.0)["maniskill"].train.shape == saved.shape
+
+
+@pytest.mark.slow
+def test_saved_plug_charger_actions_equal_the_rendering_envs_replanning_expert(tmp_path, make_env, run_expert):
+    # The re-planning expert reads the live sim's poses: the same on the state-only and the rendering env.
+    check = load_check()
+    out = tmp_path / "plug.npz"
+    try:
+        code = check.main(["PlugCharger", "1", "--split", "train", "--seeds", "closed-loop",
+                           "--save-actions", str(out)])
+    except RuntimeError as err:
+        if NO_VULKAN in str(err):
+            pytest.skip(f"the maniskill extra needs Vulkan (run scripts/install-system-deps.sh): {err}")
+        raise
+    assert code == 0
+    [(_, task, _, saved)] = read_action_file(out)
+    env = make_env("gea/ManiSkill-PlugCharger-v0", split="train", render_size=(32, 32))
+    episode = run_expert(env, episode_seed(0, "maniskill", "PlugCharger", 0))
+    assert task == "PlugCharger" and episode["success"]
+    np.testing.assert_array_equal(np.asarray(episode["actions"], np.float32), saved)

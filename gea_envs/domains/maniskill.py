@@ -24,12 +24,21 @@ identical simulator state) and records the joint targets it sends. In ``pd_joint
 next step; unclipped, the drive target is the planned one, so the episode follows the plan. In
 ``pd_joint_pos`` it replays the targets open loop; the CPU simulation is deterministic, so the
 replay reproduces the planned episode (and its success) exactly.
+
+PlugCharger inserts with 0.5 mm of clearance, and a plan made once at reset fails under small
+action errors (the charger a little off in the hand, and the insertion planned for where it should
+have been misses). In ``pd_joint_delta_pos`` its expert therefore *re-plans* (``REPLAN``,
+:class:`ReplanningTracker`): the solution's stages (reach, grasp, carry, align, insert) run one
+after the other on the live env, each planned when it starts (the mplib planner of ManiSkill's
+``PandaArmMotionPlanningSolver``) from the joint targets and object poses the env has then; the
+charger is aligned in front of the receptacle from where it actually is, and a jammed insertion
+backs out and tries again. The other four tasks track their reset plan as before.
 """
 
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any, Unpack
 
@@ -271,6 +280,288 @@ def arm_step_size(sim: Any) -> float:
     return float(np.max(config.upper))
 
 
+# -- re-planning (closed-loop) programs for the insertion tasks ---------------------------------
+GRIPPER_OPEN, GRIPPER_CLOSED = 1.0, -1.0
+GRIP_STEPS = 6  # control steps the gripper is given to close (as ManiSkill's solutions do)
+FINGER_LENGTH = 0.025  # grasp depth below the object's top face (m)
+DOWN = np.array([0.0, 0.0, -1.0])  # top-down approach
+
+
+IK_TOLERANCE = 1e-6  # pose error (m, rad) at which a path's end is called exact
+MAX_END_SHIFT = 0.05  # radians: a joint correction of a path's end beyond this is an IK jump, not drift
+MAX_LINE_SHIFT = 0.3  # radians: the longest joint move planned as a straight joint line (a short push)
+
+
+class PlanningFailed(RuntimeError):
+    """mplib found no screw motion to a stage's pose (the episode then holds the arm where it is)."""
+
+
+@dataclass
+class LivePlanner:
+    """ManiSkill's screw-motion planner, asked for one stage at a time from the live env's joints.
+
+    ``solver`` is a ``PandaArmMotionPlanningSolver`` on the live (``pd_joint_delta_pos``) env; only
+    its mplib planner is used, from the robot's current joint positions: nothing is stepped.
+    The targets it yields are ``pd_joint_pos`` actions (7 joint angles + gripper), as ``solve`` sends.
+    """
+
+    sim: Any
+    solver: Any
+    qpos_step: float = 0.1  # mplib's default
+    gripper: float = GRIPPER_OPEN
+    last: np.ndarray | None = None  # the arm's last joint target (radians)
+
+    @classmethod
+    def on(cls, sim: Any, speed: float, qpos_step: float = 0.1) -> LivePlanner:
+        require("mplib", "maniskill", "ManiSkill's motion-planning expert")
+        from mani_skill.examples.motionplanning.panda.motionplanner import PandaArmMotionPlanningSolver
+
+        solver = PandaArmMotionPlanningSolver(
+            sim, debug=False, vis=False, base_pose=sim.agent.robot.pose, visualize_target_grasp_pose=False,
+            print_env_info=False, joint_vel_limits=speed, joint_acc_limits=speed,
+        )
+        return cls(sim, solver, qpos_step)
+
+    def move(
+        self, pose: Any, hold_steps: int = 0, pace: float = 1.0, accel: float | None = None
+    ) -> Iterator[np.ndarray]:
+        """The screw path to the TCP pose ``pose`` from where the arm is now, then its end ``hold_steps`` more.
+
+        ``pace`` (and ``accel``, default ``pace``) scale the planner's joint velocity (acceleration)
+        limits for this move. The path is mplib's screw motion (in Jacobian steps of ``qpos_step``
+        radians), bent to end exactly on the pose (:meth:`_end_exactly_at`): on PlugCharger's 0.3 m
+        carry mplib's own path ended ~4.5 mm off, against a clearance of 0.5 mm."""
+        qpos = self.sim.agent.robot.get_qpos().cpu().numpy()[0]
+        goal = np.concatenate([pose.p, pose.q])
+        step = self.sim.control_timestep
+        planner = self.solver.planner
+        limits = planner.joint_vel_limits, planner.joint_acc_limits
+        planner.joint_vel_limits, planner.joint_acc_limits = limits[0] * pace, limits[1] * (accel or pace)
+        try:
+            result = self._screw(goal, qpos, step)
+        finally:
+            planner.joint_vel_limits, planner.joint_acc_limits = limits
+        path = np.asarray(result["position"], dtype=np.float64)
+        if len(path) == 0:  # a move shorter than one control step: TOPP returns no waypoint
+            path = qpos[None, :7]
+        path = self._end_exactly_at(path, goal, qpos)
+        for i in range(len(path) + hold_steps):
+            self.last = path[min(i, len(path) - 1)]
+            yield np.append(self.last, self.gripper).astype(np.float32)
+
+    def commanded(self) -> Any:
+        """The TCP pose of the joint target last handed out (world frame); before any, the TCP's own.
+
+        The arm rests a little below its target (the held object's weight against the drive's
+        stiffness), so a correction computed from the actual TCP would re-command about the
+        target it already had; corrections are applied to this pose instead."""
+        import sapien
+
+        if self.last is None:
+            return pose_of(self.sim.agent.tcp)
+        planner = self.solver.planner
+        joints = np.concatenate([self.last, self.sim.agent.robot.get_qpos().cpu().numpy()[0, 7:]])
+        planner.pinocchio_model.compute_forward_kinematics(joints)
+        local = planner.pinocchio_model.get_link_pose(planner.link_name_2_idx[self.solver.MOVE_GROUP])
+        return pose_of(self.sim.agent.robot) * sapien.Pose(local[:3], local[3:])
+
+    def _screw(self, goal: np.ndarray, qpos: np.ndarray, step: float) -> dict[str, Any]:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            # mplib also fails a path whose last Jacobian step happens to fall under 1e-4 (and any
+            # move that short): a slightly different step length ends it elsewhere.
+            for qpos_step in (self.qpos_step, self.qpos_step * 1.13, self.qpos_step * 0.87):
+                try:
+                    result = self.solver.planner.plan_screw(goal, qpos, qpos_step=qpos_step, time_step=step)
+                except RuntimeError as err:  # toppra: "Fail to parameterize path" (a tiny path, mostly)
+                    result = {"status": str(err)}
+                if result["status"] == "Success":
+                    break
+            else:
+                return self._joint_line(goal, qpos, step, result["status"])
+        return result
+
+    def _joint_line(self, goal: np.ndarray, qpos: np.ndarray, step: float, why: str) -> dict[str, Any]:
+        """Where mplib finds no screw path (it also fails some short, collision-free pushes): a straight
+        line in joint space to the pose's inverse kinematics, time-parameterised as mplib does. Over the
+        few centimetres of an insertion that is straight in space too, to second order."""
+        planner = self.solver.planner
+        link = planner.link_name_2_idx[self.solver.MOVE_GROUP]
+        local = planner.transform_goal_to_wrt_base(goal)
+        joints, converged, _ = planner.pinocchio_model.compute_IK_CLIK(link, local, qpos, [], eps=IK_TOLERANCE)
+        shift = np.asarray(joints[:7]) - qpos[:7]
+        if not converged or np.abs(shift).max() > MAX_LINE_SHIFT:
+            raise PlanningFailed(f"no screw motion to {np.round(goal, 4)} ({why}) and no nearby inverse kinematics")
+        line = qpos[None, :7] + np.linspace(0.0, 1.0, 11)[:, None] * shift[None]
+        try:
+            _, position, *_ = planner.TOPP(line, step)
+        except RuntimeError:  # toppra cannot time a path this short: cover it in steps of <= 0.02 rad
+            steps = max(1, int(np.ceil(np.abs(shift).max() / 0.02)))
+            position = qpos[None, :7] + np.linspace(0.0, 1.0, steps + 1)[1:, None] * shift[None]
+        return {"status": "Success", "position": position}
+
+    def _end_exactly_at(self, path: np.ndarray, goal: np.ndarray, qpos: np.ndarray) -> np.ndarray:
+        """``path`` bent so that it ends at the inverse kinematics of ``goal`` (world frame).
+
+        mplib's screw path drifts off the pose it was asked for (it integrates a spatial twist with
+        a Jacobian taken at the TCP, so a rotation also shifts it: ~0.5 mm at a 0.1 degree correction;
+        and open loop, in steps). The endpoint error is spread linearly over the path; where the
+        inverse kinematics (seeded at the path's end) fails or lands far away, the path is kept."""
+        model, link = self.solver.planner.pinocchio_model, self.solver.planner.link_name_2_idx[self.solver.MOVE_GROUP]
+        seed = np.concatenate([path[-1], qpos[7:]])
+        local = self.solver.planner.transform_goal_to_wrt_base(goal)
+        joints, converged, _ = model.compute_IK_CLIK(link, local, seed, [], eps=IK_TOLERANCE)
+        shift = np.asarray(joints[:7]) - path[-1]
+        if not converged or np.abs(shift).max() > MAX_END_SHIFT:
+            return path
+        ramp = np.arange(1, len(path) + 1)[:, None] / len(path)
+        return path + ramp * shift
+
+    def grip(self, state: float, steps: int = GRIP_STEPS) -> Iterator[np.ndarray]:
+        """Hold the arm at its last target (before any, where it is) while the gripper opens or closes."""
+        self.gripper = state
+        hold = self.sim.agent.robot.get_qpos()[0, :7].cpu().numpy() if self.last is None else self.last
+        for _ in range(steps):
+            yield np.append(hold, state).astype(np.float32)
+
+
+def pose_of(entity: Any) -> Any:
+    """A batch-of-one ManiSkill pose (or an actor's) as a ``sapien.Pose``."""
+    return getattr(entity, "pose", entity).sp
+
+
+def tcp_moving(plan: LivePlanner, held: Any, target: Any) -> Any:
+    """The TCP pose to command so that the ``held`` actor moves to ``target``, keeping the grip it has
+    *now*: the commanded pose moved by the actor's remaining error (world frame), which cancels the
+    offset between commanded and actual pose while it stays the same."""
+    return target * pose_of(held).inv() * plan.commanded()
+
+
+def top_grasp(sim: Any, extents: np.ndarray, centre: Any) -> Any:
+    """A top-down grasp of a box (``extents`` in m, its pose ``centre``), fingers closing along the
+    box axis nearest to the TCP's current closing direction (ManiSkill's OBB grasp helper)."""
+    import trimesh
+    from mani_skill.examples.motionplanning.base_motionplanner.utils import compute_grasp_info_by_obb
+
+    box = trimesh.primitives.Box(extents=extents, transform=centre.to_transformation_matrix())
+    closing_now = pose_of(sim.agent.tcp).to_transformation_matrix()[:3, 1]
+    info = compute_grasp_info_by_obb(box, approaching=DOWN, target_closing=closing_now, depth=FINGER_LENGTH)
+    return sim.agent.build_grasp_pose(DOWN, info["closing"], info["center"])
+
+
+ALIGN_TRIES = 4  # corrections of a pose before going on regardless
+INSERT_TRIES = 3  # pushes of the charger into the receptacle (a jammed one backs out and re-aligns)
+SUCCESS_DISTANCE = 5e-3  # PlugCharger's own success radius (m)
+FAST = 1.4  # pace of the free-space moves, relative to the solution's speed
+FAST_ACCEL = 3.0  # and of their accelerations
+
+
+def pose_gap(a: Any, b: Any) -> tuple[float, float]:
+    """Distance (m) and rotation angle (rad) between two poses."""
+    rel = a.inv() * b
+    return float(np.linalg.norm(rel.p)), float(2 * np.arccos(min(1.0, abs(float(rel.q[0])))))
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """How far a held object may sit off its target and still count as aligned: across the target's
+    x axis (the insertion axis of PlugCharger's goal), along it (m), and in rotation (rad)."""
+
+    across: float
+    along: float
+    angle: float
+
+    def holds(self, held: Any, target: Any) -> bool:
+        rel = target.inv() * held
+        _, angle = pose_gap(held, target)
+        return bool(np.linalg.norm(rel.p[1:]) <= self.across and abs(rel.p[0]) <= self.along and angle <= self.angle)
+
+
+def align_held(plan: LivePlanner, held: Any, target: Any, tolerance: Tolerance) -> Iterator[np.ndarray]:
+    """Move the held object to ``target`` again from where it is now, until it is within
+    ``tolerance`` (the grip and the executed actions leave it a little off), at most ``ALIGN_TRIES`` times."""
+    for _ in range(ALIGN_TRIES):
+        if tolerance.holds(pose_of(held), target):
+            return
+        yield from plan.move(tcp_moving(plan, held, target), hold_steps=3)
+
+
+def plug_charger(sim: Any, plan: LivePlanner) -> Iterator[np.ndarray]:
+    """Grasp the charger's base (tilted 15 degrees, so the fingers clear the receptacle), carry it
+    5 cm in front of the receptacle, bring its prongs to 2 mm before the sockets, align them there
+    from where the charger actually is, and push in slowly along the receptacle's axis; a push that
+    jams backs out to the entry, re-aligns and tries again. Every pose after the grasp is computed
+    when its stage starts, from the charger's pose at that moment."""
+    import sapien
+    from transforms3d.euler import euler2quat
+
+    grasp = top_grasp(sim, np.asarray(sim._base_size) * 2, pose_of(sim.charger_base_pose))
+    grasp = grasp * sapien.Pose(q=euler2quat(0, np.deg2rad(15), 0))
+    # Free-space moves at 1.4 x the solution's speed (0.7 of the joint limits: ~0.9 action units
+    # a step at most, unclipped), to leave time in 200 steps for the aligning and a second push.
+    yield from plan.move(grasp * sapien.Pose([0, 0, -0.05]), pace=FAST, accel=FAST_ACCEL)
+    yield from plan.move(grasp, pace=FAST, accel=FAST_ACCEL)
+    yield from plan.grip(GRIPPER_CLOSED)
+    goal = pose_of(sim.goal_pose)
+    prong = 2 * sim._peg_size[0]  # how far the prongs go in
+    front, entry = goal * sapien.Pose([-0.05, 0, 0]), goal * sapien.Pose([-prong - 2e-3, 0, 0])
+    yield from plan.move(tcp_moving(plan, sim.charger, front), hold_steps=2, pace=FAST, accel=FAST_ACCEL)
+    yield from align_held(plan, sim.charger, front, Tolerance(5e-4, 2e-3, np.deg2rad(0.5)))
+    started = goal * sapien.Pose([-prong + 2e-3, 0, 0])  # the prongs 2 mm into the sockets
+    for _ in range(INSERT_TRIES):
+        yield from plan.move(tcp_moving(plan, sim.charger, entry), pace=FAST, accel=FAST_ACCEL)
+        # The prongs enter with 0.5 mm of clearance a side: aligned means 0.1 mm across the axis.
+        yield from align_held(plan, sim.charger, entry, Tolerance(1e-4, 1e-3, np.deg2rad(0.1)))
+        # Start the prongs in, slowly; only once they are in (past the sockets' face), push home.
+        # A jammed start presses 2 mm against the face, not 18, and backs out to re-align.
+        yield from plan.move(tcp_moving(plan, sim.charger, started), hold_steps=2, pace=0.5)
+        if (goal.inv() * pose_of(sim.charger)).p[0] < -prong + 1e-3:
+            continue
+        yield from plan.move(tcp_moving(plan, sim.charger, goal), hold_steps=2, pace=0.5)
+        if pose_gap(pose_of(sim.charger), goal)[0] <= SUCCESS_DISTANCE:
+            return
+
+
+@dataclass(frozen=True)
+class Replan:
+    program: Callable[[Any, LivePlanner], Iterator[np.ndarray]]
+    speed: float  # the fraction of the joints' velocity and acceleration limits the solution plans with
+    qpos_step: float = 0.01  # mplib's screw integration step (radians), see LivePlanner.move
+
+
+# The tasks whose pd_joint_delta_pos expert re-plans each stage (the others track the reset plan).
+REPLAN: dict[str, Replan] = {"PlugCharger": Replan(plug_charger, 0.5)}
+
+
+class ReplanningTracker:
+    """A task program's ``pd_joint_pos`` targets for one episode of the live env, a stage at a time.
+
+    ``target(step)`` advances the program until it has produced ``step + 1`` targets (so plan time
+    is env time, as for the reset plan) and returns the last; a stage's poses and path are computed
+    when the program reaches it, i.e. from the env's state after the previous stage's last step.
+    After the program ends, or where a stage found no path, it holds its last target.
+    """
+
+    def __init__(self, sim: Any, replan: Replan):
+        self.sim = sim
+        self.targets: list[np.ndarray] = []
+        self.failure: str | None = None
+        planner = LivePlanner.on(sim, replan.speed, replan.qpos_step)
+        self._program: Iterator[np.ndarray] | None = replan.program(sim, planner)
+
+    def target(self, step: int) -> np.ndarray:
+        while len(self.targets) <= step and self._program is not None:
+            try:
+                self.targets.append(next(self._program))
+            except StopIteration:
+                self._program = None
+            except PlanningFailed as err:
+                self._program, self.failure = None, str(err)
+        if not self.targets:  # the first stage failed: stay put, gripper open
+            self.targets.append(np.append(self.sim.agent.robot.get_qpos()[0, :7].cpu().numpy(), 1.0))
+        return self.targets[min(step, len(self.targets) - 1)]
+
+
 class MotionPlanningExpert:
     """ManiSkill's motion-planning solution, planned per episode on a ``pd_joint_pos`` copy.
 
@@ -282,6 +573,11 @@ class MotionPlanningExpert:
     planning failed part-way) the expert holds its last target. ``plan_success_step`` is the step
     at which the planned episode first succeeded on the planning copy (``None``: never), so the
     open-loop replay's outcome is known before it runs (tracking reproduces it while unclipped).
+
+    On the tasks in ``REPLAN`` the ``pd_joint_delta_pos`` expert is closed loop in the task too: a
+    :class:`ReplanningTracker` on the env itself supplies the targets, each stage planned when it
+    starts from the env's state then (``replanning`` is True, ``targets`` grows as the episode runs,
+    and ``plan_success_step`` is ``None``: there is no plan made at reset to compare with).
     """
 
     def __init__(self, env: ManiSkillEnv):
@@ -289,6 +585,9 @@ class MotionPlanningExpert:
         self.solve = load_solution(env.task.solution)
         self._planner = _ActionRecorder(make_maniskill_sim(env.task.env_id, "state"))
         self.tracking = env.control_mode != PLAN_CONTROL_MODE
+        self.replan = REPLAN.get(env.embodiment.task) if self.tracking else None
+        self.replanning = self.replan is not None
+        self._tracker: ReplanningTracker | None = None
         self.step_size = arm_step_size(env.sim) if self.tracking else ARM_RADIANS
         self._episode = -1
         self.targets: list[np.ndarray] = []  # the plan's pd_joint_pos actions (radians + gripper)
@@ -307,7 +606,10 @@ class MotionPlanningExpert:
                 "the motion-planning expert replays an open-loop plan in pd_joint_pos: it must choose every "
                 f"action of the episode (env is at step {step}, expert gave {self._given})"
             )
-        target = self.targets[min(step, len(self.targets) - 1)]
+        if self._tracker is not None:
+            target = self._tracker.target(step)
+        else:
+            target = self.targets[min(step, len(self.targets) - 1)]
         self._given += 1
         return self._track(target) if self.tracking else self.env.scale.to_agent(target)
 
@@ -322,6 +624,11 @@ class MotionPlanningExpert:
         return self.env.sim.agent.robot.get_qpos()[0, :7].cpu().numpy().astype(np.float64)
 
     def _make_plan(self) -> None:
+        if self.replan is not None:
+            self._tracker = ReplanningTracker(self.env.sim, self.replan)
+            self.targets, self.plan_success_step = self._tracker.targets, None
+            self._episode, self._given, self.clipped_steps = self.env.episode_id, 0, 0
+            return
         seed = self.env.sim_seed
         self._planner.initial_state, self._planner.actions, self._planner.first_success = None, [], None
         try:
