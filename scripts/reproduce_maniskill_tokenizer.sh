@@ -8,6 +8,8 @@
 # Stages: data | train | eval | noise | render (default: data train eval noise). An action file that exists
 # is kept (delete it to re-collect). Session 9, one core at load ~2-3: data ~3 min (PlugCharger alone; the other
 # four files from session 8), train ~2.5, eval ~12, noise ~12, render ~5.
+# CODEBOOKS=N (environment) trains and evaluates a tokenizer of N residual codebooks (N tokens an action) in
+# $OUT/tok-n0.2-cbN instead; unset, the config's (small: 2, the paper's) and $OUT/tok-n0.2 as before.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=.venv/bin/python
@@ -15,7 +17,8 @@ export MUJOCO_GL=${MUJOCO_GL:-egl} OMP_NUM_THREADS=1
 STAGES=${*:-data train eval noise}
 A=runs/data/maniskill-train-actions
 OUT=runs/maniskill-tokenizer-replan
-TOK=$OUT/tok-n0.2
+CODEBOOKS=${CODEBOOKS:-}
+TOK=$OUT/tok-n0.2${CODEBOOKS:+-cb$CODEBOOKS}
 # PlugCharger's expert re-plans since session 9: its actions live in a file of their own.
 ATTEMPTS=(PushCube:24 PickCube:24 StackCube:24 PegInsertionSide:32 PlugCharger:64)
 CHECK=scripts/maniskill_tracking_check.py
@@ -34,7 +37,8 @@ fi
 if has train; then
   files=()
   for spec in "${ATTEMPTS[@]}"; do files+=("$(file_of "${spec%%:*}" "${spec##*:}")"); done
-  $PY -m gea_agent.tokenizer.train --data "${files[@]}" --config small --augment-noise 0.2 --out $TOK
+  $PY -m gea_agent.tokenizer.train --data "${files[@]}" --config small --augment-noise 0.2 \
+    ${CODEBOOKS:+--num-codebooks "$CODEBOOKS"} --out $TOK
 fi
 
 if has eval; then
