@@ -18,13 +18,13 @@ from gea_envs import EmbodimentSpec, InvalidActionError, spec_of
 pytest.importorskip("mani_skill", reason="needs the maniskill extra")
 pytest.importorskip("mplib", reason="needs the maniskill extra")
 from env_checks import strict_check_env
+from vulkan import NO_VULKAN, skip_without_vulkan  # noqa: E402
 
 from gea_envs.domains import maniskill as ms  # noqa: E402
 
 PUSH = "gea/ManiSkill-PushCube-v0"
 BENCH = gea_envs.benchmark_config("maniskill")
 TRAIN, TEST = BENCH.splits["train"], BENCH.splits["test"]
-NO_VULKAN = "found no usable Vulkan device"
 
 # Per-task floor of the slow expert sweep (5 test-split episodes per task, default 0.8). The
 # planner itself fails on part of PegInsertionSide and PlugCharger (7/10 and 2-4/10 on test seeds
@@ -34,12 +34,8 @@ KNOWN_EXPERT_SHORTFALLS: dict[str, float] = {"PegInsertionSide": 0.2, "PlugCharg
 
 def make_or_skip(make, env_id: str, **kwargs) -> gym.Env:
     """Build a ManiSkill env; without Vulkan skip, naming the extra's set-up (so CI=true fails)."""
-    try:
+    with skip_without_vulkan():
         return make(env_id, **kwargs)
-    except RuntimeError as err:
-        if NO_VULKAN in str(err):
-            pytest.skip(f"the maniskill extra needs Vulkan (run scripts/install-system-deps.sh): {err}")
-        raise
 
 
 @pytest.fixture(scope="module")

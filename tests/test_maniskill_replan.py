@@ -15,11 +15,12 @@ import pytest
 pytest.importorskip("mani_skill", reason="needs the maniskill extra")
 pytest.importorskip("mplib", reason="needs the maniskill extra")
 
+from vulkan import skip_without_vulkan  # noqa: E402
+
 import gea_envs  # noqa: E402
 from gea_envs.domains import maniskill as ms  # noqa: E402
 
 TEST = gea_envs.benchmark_config("maniskill").splits["test"]
-NO_VULKAN = "found no usable Vulkan device"
 # A test-split seed (offset into the split) whose reset plan succeeds without noise (192 steps) but
 # not under i.i.d. Gaussian noise of std NOISE on the arm actions (generator seed 0), where the
 # re-planning expert still plugs the charger in (175 steps); found among offsets 0-11, on which the
@@ -30,13 +31,9 @@ SEED, NOISE = 4, 0.005
 @pytest.fixture(scope="module")
 def sims():
     """A state-only pd_joint_delta_pos PlugCharger sim and a pd_joint_pos planning copy."""
-    try:
+    with skip_without_vulkan():
         live = ms.make_maniskill_sim("PlugCharger-v1", "state", control_mode="pd_joint_delta_pos")
         planning = ms._ActionRecorder(ms.make_maniskill_sim("PlugCharger-v1", "state"))
-    except RuntimeError as err:
-        if NO_VULKAN in str(err):
-            pytest.skip(f"the maniskill extra needs Vulkan (run scripts/install-system-deps.sh): {err}")
-        raise
     yield live, planning
     live.close()
     planning.env.close()

@@ -17,11 +17,12 @@ import pytest
 pytest.importorskip("mani_skill", reason="needs the maniskill extra")
 pytest.importorskip("mplib", reason="needs the maniskill extra")
 
+from vulkan import skip_without_vulkan  # noqa: E402
+
 from gea_agent.tokenizer.train import load_actions, read_action_file  # noqa: E402
 from gea_api.seeding import episode_seed  # noqa: E402
 
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "maniskill_tracking_check.py"
-NO_VULKAN = "found no usable Vulkan device"
 
 
 def load_check():
@@ -34,13 +35,9 @@ def load_check():
 def test_saved_actions_equal_the_rendering_envs_expert_episode(tmp_path, make_env, run_expert):
     check = load_check()
     out, report = tmp_path / "push.npz", tmp_path / "push.json"
-    try:
+    with skip_without_vulkan():
         code = check.main(["PushCube", "1", "--split", "train", "--seeds", "closed-loop", "--save-actions", str(out),
                            "--noise", "0.01", "--json", str(report)])
-    except RuntimeError as err:
-        if NO_VULKAN in str(err):
-            pytest.skip(f"the maniskill extra needs Vulkan (run scripts/install-system-deps.sh): {err}")
-        raise
     assert code == 0
     [(dataset, task, episode, saved)] = read_action_file(out)
     assert (dataset, task, episode) == ("maniskill", "PushCube", 0)
@@ -62,13 +59,9 @@ def test_saved_plug_charger_actions_equal_the_rendering_envs_replanning_expert(t
     # The re-planning expert reads the live sim's poses: the same on the state-only and the rendering env.
     check = load_check()
     out = tmp_path / "plug.npz"
-    try:
+    with skip_without_vulkan():
         code = check.main(["PlugCharger", "1", "--split", "train", "--seeds", "closed-loop",
                            "--save-actions", str(out)])
-    except RuntimeError as err:
-        if NO_VULKAN in str(err):
-            pytest.skip(f"the maniskill extra needs Vulkan (run scripts/install-system-deps.sh): {err}")
-        raise
     assert code == 0
     [(_, task, _, saved)] = read_action_file(out)
     env = make_env("gea/ManiSkill-PlugCharger-v0", split="train", render_size=(32, 32))
