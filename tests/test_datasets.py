@@ -525,3 +525,48 @@ def test_dmc_episodes_labelled_by_the_committed_sac_expert_load_back_identical(t
     np.testing.assert_array_equal(ep.frames, np.stack(frames))
     np.testing.assert_array_equal(ep.actions, np.stack(actions))
     assert read_manifest(out)["expert"] == f"sb3:{checkpoint}"
+
+
+def test_random_action_prob_records_the_expert_label_in_the_states_the_perturbations_reach(tmp_path, capsys):
+    # DART-style noise injection: the env executes a random other action with probability p, the data
+    # records what the expert does in each state reached. The replay below re-draws the perturbations
+    # with the documented generator (numpy default_rng([episode seed, 0xDA27])): a recorder that stored
+    # the executed action, perturbed nothing, or drew another sequence fails it.
+    out = tmp_path / "noisy"
+    args = ["--benchmark", "babyai", "--tasks", "GoToRedBall", "--episodes", "3", "--render-size", "16"]
+    assert collect(out, *args, "--random-action-prob", "0.3") == 0
+    footers = [json.loads(pq.read_metadata(p).metadata[b"gea"]) for p in sorted(out.glob("data/*/*.parquet"))]
+    entries = {e["episode"]: e for f in footers for e in f["episodes"]}
+    episodes = load_episodes(out)
+    assert len(episodes) == 3 and sum(len(e.get("perturbed_steps", [])) for e in entries.values()) > 0
+    env = gym.make("gea/BabyAI-GoToRedBall-v0", split="train", render_size=16)
+    try:
+        spec = gea_envs.spec_of(env)
+        for ep in episodes:
+            expert, rng = gea_envs.make_expert(env), np.random.default_rng([ep.seed, 0xDA27])
+            obs, _ = env.reset(seed=ep.seed)
+            perturbed = []
+            for step, recorded in enumerate(ep.actions):
+                np.testing.assert_array_equal(obs["rgb"], ep.frames[step])
+                action = expert.act(obs)
+                assert action == recorded  # the label is the expert's, also where another action ran
+                if rng.random() < 0.3:
+                    others = [a for a in spec.text_actions if a != action]
+                    action = others[int(rng.integers(len(others)))]
+                    perturbed.append(step)
+                obs, *_ = env.step(action)
+            np.testing.assert_array_equal(obs["rgb"], ep.frames[-1])
+            assert perturbed == entries[ep.episode].get("perturbed_steps", [])
+    finally:
+        env.close()
+    assert read_manifest(out)["random_action_prob"] == 0.3
+    capsys.readouterr()
+    assert collect(out, *args, "--random-action-prob", "0.1") == 2  # another noise level is another dataset
+    assert "random_action_prob: 0.3 there, 0.1 asked" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="^2$"):
+        collect(tmp_path / "k", *args, "--random-action-prob", "0.3", "--keep-failures")
+    assert "cannot be combined with --random-action-prob" in capsys.readouterr().err
+    from gea_agent.rl.iql import OfflineData
+
+    with pytest.raises(ValueError, match="collected with --random-action-prob"):
+        OfflineData([str(out)])

@@ -88,6 +88,7 @@ class ChunkJob:
     benchmarks_file: str
     action_identity: dict[str, Any] | None = None  # ACTION_IDENTITY of the task's recorded spec, if any
     keep_failures: bool = False  # also write the failed attempts' episodes (failures-<start>-<stop>.parquet)
+    random_action_prob: float = 0.0  # DART-style perturbation: see perturbed_action
 
 
 def action_identity(spec: dict[str, Any]) -> dict[str, Any]:
@@ -161,10 +162,33 @@ def _env_for(job: ChunkJob) -> tuple[Any, Any]:
     return _ENVS.get(_env_key(job), build)
 
 
-def run_attempt(env: Any, expert: Any, attempt: int, seed: int) -> RecordedEpisode:
-    """One expert episode from ``reset(seed=seed)``: every observation, action and reward."""
+def perturbed_action(spec: Any, expert_action: Any, rng: Any) -> Any:
+    """An action the env executes instead of the expert's: another text action, uniformly, or a
+    uniform vector within the action bounds."""
     import numpy as np
 
+    if spec.action_type == "text":
+        others = [a for a in spec.text_actions if a != expert_action]
+        return others[int(rng.integers(len(others)))]
+    return rng.uniform(spec.action_low, spec.action_high, size=spec.action_dim).astype(np.float32)
+
+
+def run_attempt(env: Any, expert: Any, attempt: int, seed: int, random_action_prob: float = 0.0) -> RecordedEpisode:
+    """One expert episode from ``reset(seed=seed)``: every observation, action and reward.
+
+    With ``random_action_prob`` p > 0 the env executes, with probability p at each step, a random
+    action instead of the expert's (noise injection into the demonstrator, as in DART, Laskey et
+    al. 2017), while the episode records the **expert's** action as the label of that observation:
+    the data then shows what the expert does in the states a slightly wrong policy reaches (its
+    own mistakes), which clean demonstrations never visit. The perturbed steps are listed in the
+    shard footer; their recorded action is not the one that produced the next frame.
+    """
+    import numpy as np
+
+    from gea_envs import spec_of
+
+    rng = np.random.default_rng([seed, 0xDA27]) if random_action_prob > 0 else None
+    spec = spec_of(env) if rng is not None else None
     obs, info = env.reset(seed=seed)
     episode = RecordedEpisode(episode=attempt, seed=seed, sim_seed=info.get("sim_seed"),
                               instruction=obs["instruction"], frames=[obs["rgb"]], actions=[], rewards=[],
@@ -172,7 +196,11 @@ def run_attempt(env: Any, expert: Any, attempt: int, seed: int) -> RecordedEpiso
     done = False
     while not done:
         action = expert.act(obs)
-        obs, reward, terminated, truncated, info = env.step(action)
+        executed = action
+        if rng is not None and rng.random() < random_action_prob:
+            executed = perturbed_action(spec, action, rng)
+            episode.perturbed_steps.append(len(episode.actions))
+        obs, reward, terminated, truncated, info = env.step(executed)
         episode.actions.append(np.array(action, dtype=np.float32) if not isinstance(action, str) else action)
         episode.rewards.append(float(reward))
         episode.frames.append(obs["rgb"])
@@ -197,7 +225,7 @@ def run_chunk(job: ChunkJob) -> dict[str, Any]:
     for attempt in range(job.start, job.stop):
         seed = episode_seed(job.run_seed, job.benchmark, job.task, attempt)
         try:
-            attempts.append(run_attempt(env, expert, attempt, seed))
+            attempts.append(run_attempt(env, expert, attempt, seed, job.random_action_prob))
         except Exception:  # noqa: BLE001 - a failed attempt is skipped like an unsuccessful one
             attempts.append(RecordedEpisode(attempt, seed, None, "", [], [], [], False,
                                             error=traceback.format_exc(limit=3).strip()[-1000:]))
@@ -371,11 +399,20 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--keep-failures", action="store_true",
                         help="also record the failed attempts (with their rewards) in failures-*.parquet shards, "
                              "for offline RL; readers of the dataset still see the successes only")
+    parser.add_argument("--random-action-prob", type=float, default=0.0,
+                        help="at each step, with this probability, execute a random action instead of the expert's "
+                             "while recording the expert's as the label (DART-style noise injection: the data covers "
+                             "the states a policy's own mistakes lead to); 0 = clean demonstrations")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     for name in ("episodes", "workers", "chunk_size"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1")
+    if not 0.0 <= args.random_action_prob < 1.0:
+        parser.error(f"--random-action-prob must be in [0, 1), got {args.random_action_prob}")
+    if args.random_action_prob > 0 and args.keep_failures:
+        parser.error("--keep-failures records offline-RL transitions, whose actions must be the executed ones; "
+                     "it cannot be combined with --random-action-prob")
     return args
 
 
@@ -407,10 +444,11 @@ def _collect(args: argparse.Namespace, argv: list[str] | None) -> int:
     # The dataset's resume identity (gea_api.provenance): a rerun into the same directory must agree on it.
     identity = dict(format=FORMAT, benchmark=bench.key, split=args.split, seed=args.seed, expert=args.expert,
                     render_size=list(render_size), max_steps=args.max_steps or bench.max_steps,
-                    keep_failures=args.keep_failures)
+                    keep_failures=args.keep_failures, random_action_prob=args.random_action_prob)
     previous = read_manifest(out) or {}
-    if previous:  # a dataset from before --keep-failures existed kept no failures
+    if previous:  # a dataset from before --keep-failures (--random-action-prob) existed kept none (was clean)
         previous.setdefault("keep_failures", False)
+        previous.setdefault("random_action_prob", 0.0)
     changes = identity_changes(previous, identity)
     if changes:
         details = ", ".join(f"{c.key}: {c.recorded!r} there, {c.asked!r} asked" for c in changes)
@@ -434,7 +472,8 @@ def _collect(args: argparse.Namespace, argv: list[str] | None) -> int:
         recorded = next((f["spec"] for f in state.done.values() if f["spec"]), None)
         return ChunkJob(bench.key, state.task, args.split, start, stop, args.seed, str(out), render_size,
                         args.max_steps, args.expert, str(benchmarks.path),
-                        None if recorded is None else action_identity(recorded), args.keep_failures)
+                        None if recorded is None else action_identity(recorded), args.keep_failures,
+                        args.random_action_prob)
 
     def on_done(state: TaskState, footer: dict[str, Any], t0: float) -> None:
         state.in_flight.pop(footer["start"], None)

@@ -131,7 +131,7 @@ class OfflineData:
     def __init__(self, paths: list[str], tasks: list[str] | None = None):
         import pyarrow.parquet as pq
 
-        from gea_api.datasets.native import DATA_DIR, read_footer
+        from gea_api.datasets.native import DATA_DIR, read_footer, read_manifest
         from gea_envs.core import EmbodimentSpec
 
         self.episodes: list[OfflineEpisode] = []
@@ -139,6 +139,10 @@ class OfflineData:
         for root in map(Path, paths):
             if not (root / DATA_DIR).is_dir():
                 raise FileNotFoundError(f"{root} is not a gea-collect directory (no {DATA_DIR}/)")
+            if (read_manifest(root) or {}).get("random_action_prob", 0.0) > 0:
+                raise ValueError(f"{root} was collected with --random-action-prob: its recorded actions are the "
+                                 "expert's labels, not the executed ones, so its transitions are not offline-RL "
+                                 "data; collect without it")
             for task_dir in sorted(p for p in (root / DATA_DIR).iterdir() if p.is_dir()):
                 if tasks and task_dir.name not in tasks:
                     continue

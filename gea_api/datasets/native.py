@@ -22,7 +22,7 @@ import json
 import os
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -93,6 +93,7 @@ class RecordedEpisode:
     rewards: list[float]
     success: bool
     error: str | None = None
+    perturbed_steps: list[int] = field(default_factory=list)  # steps whose executed action was not the recorded one
 
 
 def shard_name(start: int, stop: int) -> str:
@@ -128,6 +129,8 @@ def write_shard(
             dict(episode=ep.episode, seed=ep.seed, sim_seed=ep.sim_seed, length=length, row_offset=len(columns["step"]),
                  instruction=ep.instruction, success=True, episode_return=float(np.sum(ep.rewards, dtype=np.float64)))
         )
+        if ep.perturbed_steps:  # gea-collect --random-action-prob: the env executed another action there
+            index[-1]["perturbed_steps"] = list(ep.perturbed_steps)
         for step in range(length + 1):
             last = step == length
             columns["task"].append(spec.task)
