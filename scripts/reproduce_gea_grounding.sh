@@ -106,6 +106,43 @@ if [[ $STAGE == warm ]]; then
     --split test --workers 1 --batch-size 10 --video-episodes 0 --out runs/lb/warm-generalist-six
 fi
 
+# Session 10: DART-style data against the greedy loops, and the paper's data size. The session-8 generalist is trained
+# on for 4,000 x 16 spans at lr 2e-4 on BabyAI recorded with the expert perturbed (--random-action-prob 0.2:
+# a random other action runs at 20% of the steps, the expert's label is recorded) or on the clean BabyAI
+# data (the control at equal budget), or on the paper's amount of BabyAI data (50k episodes); all with 5
+# Meta-World episodes a task, BabyAI weighted 2:1. (The 8,000-step run on the 50k set: --steps 8000.)
+if [[ $STAGE == dart ]]; then
+  # The start of every run: the generalist as shipped in session 8 (gea:generalist is this stage's result
+  # since session 10), taken from git history.
+  START=runs/gea/generalist-s8
+  [[ -f $START/gea.json ]] || { mkdir -p $START && git archive 91b4615 gea_agent/checkpoints/gea-generalist \
+    | tar -x --strip-components=3 -C $START; }
+  $BIN/gea-collect --benchmark babyai --split train --episodes 400 --render-size 128 --workers 1 --chunk-size 50 \
+    --out runs/data/babyai-train-128 --quiet
+  $BIN/gea-collect --benchmark babyai --split train --episodes 25 --seed 1 --render-size 128 --workers 1 \
+    --chunk-size 50 --out runs/data/babyai-heldout-128 --quiet
+  $BIN/gea-collect --benchmark babyai --split train --episodes 400 --render-size 128 --workers 1 --chunk-size 50 \
+    --random-action-prob 0.2 --out runs/data/babyai-train-128-dart20 --quiet
+  $BIN/gea-collect --benchmark metaworld --split train --episodes 5 --render-size 128 --workers 1 \
+    --out runs/data/metaworld-train-128-5 --quiet
+  # The paper's BabyAI data size: 50k episodes, 2,941 a level (the 400-a-level set copied, then extended).
+  [[ -d runs/data/babyai-train-128-50k ]] || cp -r runs/data/babyai-train-128 runs/data/babyai-train-128-50k
+  $BIN/gea-collect --benchmark babyai --split train --episodes 2941 --render-size 128 --workers 2 --chunk-size 100 \
+    --out runs/data/babyai-train-128-50k --quiet
+  for run in clean:babyai-train-128 dart20:babyai-train-128-dart20 50k-4000:babyai-train-128-50k; do
+    $BIN/gea-sft --init $START --data runs/data/${run#*:} runs/data/metaworld-train-128-5 \
+      --val-data runs/data/babyai-heldout-128 --weights babyai=2 --steps 4000 --batch-size 16 --lr 2e-4 \
+      --warmup-fraction 0.02 --log-every 250 --save-every 1000 --val-every 1000 --out runs/gea/ft-${run%%:*}
+    $BIN/gea-leaderboard run --agent gea:runs/gea/ft-${run%%:*} --benchmarks babyai --tasks $SIX --episodes 100 \
+      --split test --workers 1 --batch-size 10 --video-episodes 0 --out runs/lb/ft-${run%%:*}-six
+  done
+  $BIN/gea-sft --init $START --data runs/data/babyai-train-128-50k runs/data/metaworld-train-128-5 \
+    --val-data runs/data/babyai-heldout-128 --weights babyai=2 --steps 8000 --batch-size 16 --lr 2e-4 \
+    --warmup-fraction 0.02 --log-every 250 --save-every 1000 --val-every 1000 --out runs/gea/ft-50k-8000
+  $BIN/gea-leaderboard run --agent gea:runs/gea/ft-50k-8000 --benchmarks babyai --tasks $SIX --episodes 100 \
+    --split test --workers 1 --batch-size 10 --video-episodes 0 --out runs/lb/ft-50k-8000-six
+fi
+
 if [[ $STAGE == long ]]; then
   $BIN/gea-sft --data runs/data/babyai-train-128 --val-data runs/data/babyai-heldout-128 "${COMMON[@]}" \
     --vision-stem conv --steps 40000 --lr 2e-3 --warmup-fraction 0.01 --val-every 500 --val-samples 256 \
