@@ -15,6 +15,8 @@ rewards, in a second shard per chunk, ``data/<task>/failures-<start>-<stop>.parq
 columns; ``is_terminal`` false throughout; footer entries ``success: false``): offline RL's
 successes-and-failures data (docs/rl.md, "Offline arms"). Readers of the dataset (gea-sft, the
 span sampler) read ``attempts-*`` shards only, so they see the successes, as without the flag.
+With ``--random-action-prob P`` the expert is perturbed (DART-style, :func:`run_attempt`): a random
+other action runs at a fraction P of the steps while the expert's action is what the dataset records.
 Attempts run in chunks; each chunk becomes one shard, written atomically, so after ``kill -9``
 a rerun of the same command keeps every complete shard and runs only what is missing. A rerun
 with more episodes or more tasks appends. Exit status: 0 when every task has its episodes,
