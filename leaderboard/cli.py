@@ -1,4 +1,4 @@
-"""``gea-leaderboard``: run / ls / validate / table / compare.
+"""``gea-leaderboard``: run / ls / validate / table / compare / paired / step-accuracy.
 
 Examples::
 
@@ -7,6 +7,7 @@ Examples::
         --workers 2 --seed 0 --out runs/random
     gea-leaderboard table runs/smoke-expert
     gea-leaderboard compare runs/smoke-expert runs/smoke-random --out runs/compare
+    gea-leaderboard paired runs/smoke-expert runs/smoke-random --tasks GoToRedBall,reach
     gea-leaderboard step-accuracy --agent random --dataset data/miniwob-test --out runs/miniwob-steps-random
 """
 
@@ -81,6 +82,14 @@ def build_parser() -> argparse.ArgumentParser:
     compare = commands.add_parser("compare", help="several runs side by side")
     compare.add_argument("run_dirs", type=Path, nargs="+")
     compare.add_argument("--out", type=Path, help="write tables/plot/HTML here (default: print Markdown)")
+
+    paired = commands.add_parser("paired", help="score difference of two runs on the same episodes, with a paired "
+                                 "bootstrap CI")
+    paired.add_argument("run_a", type=Path)
+    paired.add_argument("run_b", type=Path)
+    paired.add_argument("--tasks", help="comma-separated task names (default: every task both runs have)")
+    paired.add_argument("--reps", type=_positive_int, default=5000, help="bootstrap resamples")
+    paired.add_argument("--seed", type=_non_negative_int, default=0, help="bootstrap seed")
 
     steps = commands.add_parser("step-accuracy", help="offline per-step accuracy against recorded UI trajectories "
                                 "(the paper's AndroidControl metric)")

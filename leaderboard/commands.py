@@ -239,8 +239,19 @@ def command_step_accuracy(args: argparse.Namespace) -> int:
     return 0
 
 
+def command_paired(args: argparse.Namespace) -> int:
+    from leaderboard.paired import paired_report
+
+    for run in (args.run_a, args.run_b):
+        if not run.is_dir():
+            raise ResultsFileError(f"{run}: no such run directory")
+    tasks = set(_split_list(args.tasks)) or None
+    print(paired_report(args.run_a, args.run_b, active_benchmarks(), tasks, args.reps, args.seed))
+    return 0
+
+
 COMMANDS = {"run": command_run, "ls": command_ls, "validate": command_validate, "table": command_table,
-            "compare": command_compare, "step-accuracy": command_step_accuracy}
+            "compare": command_compare, "paired": command_paired, "step-accuracy": command_step_accuracy}
 
 
 def dispatch(args: argparse.Namespace) -> int:

@@ -143,6 +143,33 @@ if [[ $STAGE == dart ]]; then
     --split test --workers 1 --batch-size 10 --video-episodes 0 --out runs/lb/ft-50k-8000-six
 fi
 
+if [[ $STAGE == domains ]]; then  # session 11: highway's meta-action tasks and LangR join the generalist
+  HIGHWAY=highway-fast,merge,roundabout,intersection
+  $BIN/gea-collect --benchmark highway --tasks ${HIGHWAY//,/ } --episodes 100 --render-size 128 --workers 1 \
+    --chunk-size 25 --out runs/data/highway-train-128 --quiet
+  $BIN/gea-collect --benchmark highway --tasks ${HIGHWAY//,/ } --episodes 10 --seed 1 --render-size 128 \
+    --workers 1 --chunk-size 10 --out runs/data/highway-heldout-128 --quiet
+  $BIN/gea-collect --benchmark langr --tasks train --episodes 6000 --workers 1 --chunk-size 100 \
+    --out runs/data/langr-train-128 --quiet
+  $BIN/gea-collect --benchmark langr --tasks train --episodes 100 --seed 1 --workers 1 --chunk-size 100 \
+    --out runs/data/langr-heldout-128 --quiet
+  # From the generalist of the dart stage (session 10's gea:generalist).
+  $BIN/gea-sft --init runs/gea/ft-50k-4000 --data runs/data/babyai-train-128-50k runs/data/metaworld-train-128-5 \
+    runs/data/highway-train-128 runs/data/langr-train-128 \
+    --val-data runs/data/babyai-heldout-128 runs/data/langr-heldout-128 \
+    --weights babyai=2,highway=0.5,langr=0.5 --steps 4000 --batch-size 16 --lr 2e-4 --warmup-fraction 0.02 \
+    --log-every 250 --save-every 1000 --val-every 1000 --out runs/gea/ft-domains
+  for agent in gea:runs/gea/ft-domains random; do
+    name=${agent##*/}
+    $BIN/gea-leaderboard run --agent $agent --benchmarks highway --tasks $HIGHWAY --episodes 20 --split test \
+      --workers 1 --batch-size 10 --video-episodes 0 --out runs/lb/$name-highway4
+    $BIN/gea-leaderboard run --agent $agent --benchmarks langr --episodes 20 --split test \
+      --workers 1 --batch-size 10 --video-episodes 0 --out runs/lb/$name-langr
+  done
+  $BIN/gea-leaderboard run --agent gea:runs/gea/ft-domains --benchmarks babyai --tasks $SIX --episodes 100 \
+    --split test --workers 1 --batch-size 10 --video-episodes 0 --out runs/lb/ft-domains-six
+fi
+
 if [[ $STAGE == long ]]; then
   $BIN/gea-sft --data runs/data/babyai-train-128 --val-data runs/data/babyai-heldout-128 "${COMMON[@]}" \
     --vision-stem conv --steps 40000 --lr 2e-3 --warmup-fraction 0.01 --val-every 500 --val-samples 256 \

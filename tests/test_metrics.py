@@ -236,3 +236,55 @@ def test_a_task_whose_reference_equals_its_random_score_is_rejected_at_load():
     with pytest.raises(BenchmarksConfigError,
                        match=r"games.yaml: benchmarks.games.tasks.maze: 'reference' equals 'random' \(2\)"):
         parse_benchmarks(text, Path("games.yaml"))
+
+
+def test_the_paired_difference_resamples_the_same_episodes_of_both_runs():
+    """A solves every episode B solves and one more: every paired resample has A - B >= 0, while
+    resampling the runs separately would put a large part of the interval below 0."""
+    from leaderboard.paired import paired_differences
+
+    benchmarks = load_benchmarks()
+    a = successes("GoToObj", [True, True, False, True]) + successes("GoToRedBall", [False, True])
+    b = (successes("GoToObj", [True, False, False, True]) + successes("GoToRedBall", [False, True])
+         + successes("Pickup", [True]))
+    (result,) = paired_differences(a, b, benchmarks, reps=2000)
+    assert result.tasks == {"GoToObj": pytest.approx(25.0), "GoToRedBall": pytest.approx(0.0)}  # Pickup: A has none
+    assert result.difference == pytest.approx(12.5) and result.episodes == 6
+    assert result.ci[0] >= 0.0 and 12.5 < result.ci[1] <= 50.0  # 50: GoToObj's differing episode drawn 4 times
+    (only,) = paired_differences(a, b, benchmarks, tasks={"GoToObj"}, reps=200)
+    assert list(only.tasks) == ["GoToObj"] and only.difference == pytest.approx(25.0)
+
+
+def test_the_paired_difference_scores_normalised_benchmarks_by_their_rule():
+    """Procgen-style min-max: the difference of the task scores of the mean returns."""
+    from leaderboard.paired import paired_differences
+
+    benchmarks = games("minmax")
+    a, b = returns(benchmarks, "games", "maze", [12.0, 2.0]), returns(benchmarks, "games", "maze", [2.0, 2.0])
+    (result,) = paired_differences(a, b, benchmarks, reps=500)
+    assert result.difference == pytest.approx(50.0)  # (7 - 2) / 10 - 0
+
+
+def test_the_paired_difference_refuses_episodes_with_other_seeds():
+    from leaderboard.paired import paired_differences
+    from leaderboard.results import ResultsFileError
+
+    a, b = successes("GoToObj", [True, False]), successes("GoToObj", [True, False])
+    b[1].seed = 7
+    with pytest.raises(ResultsFileError, match="episode 1 has seed 1 in one run and 7 in the other"):
+        paired_differences(a, b, load_benchmarks())
+    with pytest.raises(ResultsFileError, match="no task in common"):
+        paired_differences(a, successes("Pickup", [True]), load_benchmarks())
+
+
+def test_gea_leaderboard_paired_prints_the_difference_of_two_run_directories(tmp_path, capsys):
+    from leaderboard.cli import main
+
+    for name, outcomes in (("a", [True, True]), ("b", [True, False])):
+        (tmp_path / name).mkdir()
+        lines = "".join(record.to_json() + "\n" for record in successes("GoToObj", outcomes))
+        (tmp_path / name / "episodes.jsonl").write_text(lines)
+    assert main(["paired", str(tmp_path / "a"), str(tmp_path / "b"), "--reps", "100"]) == 0
+    assert "**babyai** (1 tasks, 2 paired episodes): **+50.0 [" in capsys.readouterr().out
+    assert main(["paired", str(tmp_path / "a"), str(tmp_path / "missing")]) == 2
+    assert "missing: no such run directory" in capsys.readouterr().err
