@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import types
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -237,6 +238,36 @@ class FrameSummary(nn.Module):
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
         """``(N, 3, S, S)`` normalised pixels -> ``(N, hidden)``."""
         return self.net(pixels * self.std.to(pixels.dtype) + self.mean.to(pixels.dtype))
+
+
+# The fixed cost of one more LM forward, in padded tokens (tiny model, 1 CPU thread:
+# benchmarks/gea_sft_throughput.py); only decides where length_groups splits a batch.
+GROUP_OVERHEAD_TOKENS = 32
+
+
+def length_groups(lengths: Sequence[int], overhead: int = GROUP_OVERHEAD_TOKENS) -> list[list[int]]:
+    """Rows of a batch split into groups of similar length, at the least padded cost.
+
+    The cost of a group is ``rows x its longest row + overhead``: the tokens it pads to plus a
+    per-forward charge, so a split pays only where it saves more padding than the extra forward
+    costs. Rows sorted by length, the best partition into contiguous runs is an O(n^2) dynamic
+    programme. Each group lists row indices in increasing order; groups go from short to long.
+    """
+    order = sorted(range(len(lengths)), key=lambda r: (lengths[r], r))
+    sizes = [lengths[r] for r in order]
+    n = len(sizes)
+    best = [0.0] + [math.inf] * n  # best[j]: cost of rows order[:j]
+    cut = [0] * (n + 1)
+    for j in range(1, n + 1):
+        for i in range(j):
+            cost = best[i] + (j - i) * sizes[j - 1] + overhead
+            if cost < best[j]:
+                best[j], cut[j] = cost, i
+    groups, j = [], n
+    while j > 0:
+        groups.append(sorted(order[cut[j]:j]))
+        j = cut[j]
+    return groups[::-1]
 
 
 FRAME_SUMMARY = "gea_frame_summary"  # the FrameSummary's attribute name on the LLaVA-OV model (and in the weights)
@@ -501,14 +532,57 @@ class GEAModel(nn.Module):
             inputs["pixel_values_videos"] = inputs["pixel_values_videos"].to(next(self.backbone.parameters()).dtype)
         return self.backbone.model(**inputs).last_hidden_state
 
-    def token_losses(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    def token_losses(self, batch: dict[str, torch.Tensor], group_by_length: bool = False,
+                     group_overhead: int = GROUP_OVERHEAD_TOKENS) -> tuple[torch.Tensor, torch.Tensor]:
         """Cross-entropy of every supervised (action) token and the batch row it belongs to.
 
         Logits are computed only where there is a label: the LM head over the whole vocabulary at
         every position would cost ~4x the rest of a tiny model's step.
+
+        ``group_by_length``: run the LM over groups of rows of similar length (:func:`length_groups`),
+        each padded only to its own longest row, instead of the whole batch padded to the longest
+        (a 500-token LangR prompt makes a batch of 70-token BabyAI rows cost 7x). The vision tower and
+        projector still see all frames at once, so a "batch" visual-token norm keeps the whole batch's
+        statistics; right padding under a causal mask leaves every real token's output as it was, so
+        the losses are the ungrouped ones up to float rounding (tests/test_gea_sft_grouping.py), in the
+        same order.
         """
-        hidden = self.hidden_states(batch)[:, :-1]
-        targets = batch["labels"][:, 1:].to(hidden.device)
+        lengths = batch["attention_mask"].sum(1).tolist()
+        groups = length_groups(lengths, group_overhead) if group_by_length else [list(range(len(lengths)))]
+        if len(groups) == 1:
+            return self._losses_at(self.hidden_states(batch), batch["labels"])
+        from transformers.modeling_outputs import BaseModelOutputWithPooling
+
+        pooled = frames_per_row = None
+        if "pixel_values_videos" in batch:
+            pixels = batch["pixel_values_videos"].to(self.device, next(self.backbone.parameters()).dtype)
+            pooled = self.backbone.model.get_video_features(pixels, return_dict=True).pooler_output
+            video = (batch["input_ids"] == self.prompts.video_id).sum(1)
+            frames_per_row = (video // self.prompts.tokens_per_frame).tolist()
+            if sum(frames_per_row) != len(pooled):
+                raise ValueError(f"the batch's rows hold {sum(frames_per_row)} frames' placeholders, its pixels "
+                                 f"{len(pooled)} frames")
+        first_frame = np.concatenate([[0], np.cumsum(frames_per_row)]) if frames_per_row else None
+        all_losses, all_rows = [], []
+        for group in groups:
+            width = max(lengths[r] for r in group)
+            index = torch.tensor(group)
+            inputs = {k: batch[k][index, :width].to(self.device)
+                      for k in ("input_ids", "attention_mask", "position_ids")}
+            if pooled is not None:
+                frames = torch.cat([torch.arange(first_frame[r], first_frame[r + 1]) for r in group])
+                inputs["mm_encoder_outputs"] = {"video": BaseModelOutputWithPooling(pooler_output=pooled[frames])}
+            losses, rows = self._losses_at(self.backbone.model(**inputs).last_hidden_state,
+                                           batch["labels"][index, :width])
+            all_losses.append(losses)
+            all_rows.append(index.to(rows.device)[rows])
+        losses, rows = torch.cat(all_losses), torch.cat(all_rows)
+        order = torch.sort(rows, stable=True).indices  # row-major, as the ungrouped batch gives them
+        return losses[order], rows[order]
+
+    def _losses_at(self, hidden: torch.Tensor, labels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        hidden = hidden[:, :-1]
+        targets = labels[:, 1:].to(hidden.device)
         where = targets != IGNORE
         logits = self.backbone.lm_head(hidden[where]).float()
         losses = nn.functional.cross_entropy(logits, targets[where], reduction="none")

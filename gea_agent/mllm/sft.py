@@ -89,6 +89,10 @@ class SFTConfig:
     val_samples: int = 256
     log_every: int = 50
     save_dtype: str = "float32"
+    # Each batch's LM forward over groups of rows of similar length, each padded to its own longest
+    # (GEAModel.token_losses): the same losses up to float rounding, without a long LangR prompt
+    # making every short row of its batch as costly (benchmarks/gea_sft_throughput.py).
+    group_by_length: bool = True
 
     def identity(self) -> dict[str, Any]:
         """What must match to resume into ``out`` (the step budget and logging cadence may change)."""
@@ -262,13 +266,14 @@ def per_dataset(losses: torch.Tensor, rows: torch.Tensor, datasets: Sequence[str
 
 
 @torch.no_grad()
-def validate(model: GEAModel, sampler: SpanSampler, samples: int, batch_size: int) -> dict[str, float]:
+def validate(model: GEAModel, sampler: SpanSampler, samples: int, batch_size: int,
+             group_by_length: bool = False) -> dict[str, float]:
     model.eval()
     grouped: dict[str, list[float]] = defaultdict(list)
     for first in range(0, samples, batch_size):
         spans = [sampler.sample(i) for i in range(first, min(first + batch_size, samples))]
         batch, names = make_batch(model, spans)
-        losses, rows = model.token_losses(batch)
+        losses, rows = model.token_losses(batch, group_by_length=group_by_length)
         for name, values in per_dataset(losses, rows, names).items():
             grouped[name].extend(values)
     model.train()
@@ -394,7 +399,7 @@ def train(config: SFTConfig, log: Any = print) -> Path:
                 spans = [sampler.sample(i) for i in range(first, first + config.batch_size)]
                 batch, names = make_batch(unwrapped, spans)
                 with accelerator.accumulate(model):
-                    losses, rows = unwrapped.token_losses(batch)
+                    losses, rows = unwrapped.token_losses(batch, group_by_length=config.group_by_length)
                     accelerator.backward(losses.mean())
                     if accelerator.sync_gradients:
                         accelerator.clip_grad_norm_(model.parameters(), config.max_grad_norm)
@@ -417,7 +422,8 @@ def train(config: SFTConfig, log: Any = print) -> Path:
             if (saving or validating) and unwrapped.config.visual_tokens == "batch":
                 calibrate(unwrapped, sampler, config.calibration_spans, config.batch_size)
             if validating:
-                entry.update(validate(unwrapped, val_sampler, config.val_samples, config.batch_size))
+                entry.update(validate(unwrapped, val_sampler, config.val_samples, config.batch_size,
+                                      config.group_by_length))
             if entry and accelerator.is_main_process:
                 entry = {"step": step, "elapsed_s": round(time.perf_counter() - t0, 1), **entry}
                 log_file.write(json.dumps(entry) + "\n")
@@ -457,6 +463,9 @@ def parse_args(argv: list[str] | None) -> SFTConfig:
     parser.add_argument("--frame-summary", choices=["none", "cnn"], default=defaults.frame_summary,
                         help="'cnn': a small CNN over the [0, 1] frame adds its vector to the frame's newline token "
                         "(models built from scratch; default: none, the patch tokens only)")
+    parser.add_argument("--no-group-by-length", dest="group_by_length", action="store_false",
+                        help="pad every batch to its longest row in one LM forward (default: rows of similar "
+                        "length go through the LM together; the same losses up to float rounding)")
     parser.add_argument("--save-dtype", choices=["float32", "bfloat16", "float16"], default=defaults.save_dtype)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on small shared CPUs)")
     args = vars(parser.parse_args(argv))
