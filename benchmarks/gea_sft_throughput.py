@@ -40,7 +40,7 @@ def step_seconds(model: GEAModel, batches: list[dict[str, torch.Tensor]], groupe
         token_losses, _ = model.token_losses(batch, group_by_length=grouped, group_overhead=overhead)
         loss = token_losses.mean()
         loss.backward()
-        losses.append(float(loss))
+        losses.append(float(loss.detach()))
     return time.perf_counter() - started, losses
 
 
