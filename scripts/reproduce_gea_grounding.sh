@@ -145,6 +145,10 @@ fi
 
 if [[ $STAGE == domains ]]; then  # session 11: highway's meta-action tasks and LangR join the generalist
   HIGHWAY=highway-fast,merge,roundabout,intersection
+  # The start: session 10's gea:generalist (the dart stage's ft-50k-4000), taken from git history.
+  START=runs/gea/generalist-s10
+  [[ -f $START/gea.json ]] || { mkdir -p $START && git archive 3f573a6 gea_agent/checkpoints/gea-generalist \
+    | tar -x --strip-components=3 -C $START; }
   $BIN/gea-collect --benchmark highway --tasks ${HIGHWAY//,/ } --episodes 100 --render-size 128 --workers 1 \
     --chunk-size 25 --out runs/data/highway-train-128 --quiet
   $BIN/gea-collect --benchmark highway --tasks ${HIGHWAY//,/ } --episodes 10 --seed 1 --render-size 128 \
@@ -153,21 +157,45 @@ if [[ $STAGE == domains ]]; then  # session 11: highway's meta-action tasks and 
     --out runs/data/langr-train-128 --quiet
   $BIN/gea-collect --benchmark langr --tasks train --episodes 100 --seed 1 --workers 1 --chunk-size 100 \
     --out runs/data/langr-heldout-128 --quiet
-  # From the generalist of the dart stage (session 10's gea:generalist).
-  $BIN/gea-sft --init runs/gea/ft-50k-4000 --data runs/data/babyai-train-128-50k runs/data/metaworld-train-128-5 \
+  # BabyAI replay: the first 1,000 episodes a level of the 50k set's seed stream (17k episodes).
+  $BIN/gea-collect --benchmark babyai --split train --episodes 1000 --render-size 128 --workers 1 --chunk-size 100 \
+    --out runs/data/babyai-train-128-17k --quiet
+  $BIN/gea-collect --benchmark babyai --split train --episodes 25 --seed 1 --render-size 128 --workers 1 \
+    --chunk-size 50 --out runs/data/babyai-heldout-128 --quiet
+  $BIN/gea-collect --benchmark metaworld --split train --episodes 5 --render-size 128 --workers 1 \
+    --out runs/data/metaworld-train-128-5 --quiet
+  $BIN/gea-sft --init $START --data runs/data/babyai-train-128-17k runs/data/metaworld-train-128-5 \
     runs/data/highway-train-128 runs/data/langr-train-128 \
     --val-data runs/data/babyai-heldout-128 runs/data/langr-heldout-128 \
     --weights babyai=2,highway=0.5,langr=0.5 --steps 4000 --batch-size 16 --lr 2e-4 --warmup-fraction 0.02 \
     --log-every 250 --save-every 1000 --val-every 1000 --out runs/gea/ft-domains
-  for agent in gea:runs/gea/ft-domains random; do
+  # The BC specialists on the same data (one per action space: intersection has 3 meta-actions, the others 5).
+  BC=(--val-episodes-per-task 0 --extractor patch_cnn --patch 8 --layer-norm --image-size 128 --eval-every 500
+      --log-every 100)
+  $BIN/gea-bc --data runs/data/langr-train-128 --val-data runs/data/langr-heldout-128 "${BC[@]}" --steps 2000 \
+    --out runs/bc/langr
+  $BIN/gea-bc --data runs/data/highway-train-128 --tasks highway-fast merge roundabout \
+    --val-data runs/data/highway-heldout-128 "${BC[@]}" --steps 1000 --out runs/bc/highway
+  $BIN/gea-bc --data runs/data/highway-train-128 --tasks intersection --val-data runs/data/highway-heldout-128 \
+    "${BC[@]}" --steps 1000 --out runs/bc/highway-intersection
+  LB=(--split test --workers 1 --batch-size 10 --video-episodes 0)
+  for agent in gea:runs/gea/ft-domains gea:$START random; do
     name=${agent##*/}
-    $BIN/gea-leaderboard run --agent $agent --benchmarks highway --tasks $HIGHWAY --episodes 20 --split test \
-      --workers 1 --batch-size 10 --video-episodes 0 --out runs/lb/$name-highway4
-    $BIN/gea-leaderboard run --agent $agent --benchmarks langr --episodes 20 --split test \
-      --workers 1 --batch-size 10 --video-episodes 0 --out runs/lb/$name-langr
+    $BIN/gea-leaderboard run --agent $agent --benchmarks highway --tasks $HIGHWAY --episodes 20 "${LB[@]}" \
+      --out runs/lb/$name-highway4
+    $BIN/gea-leaderboard run --agent $agent --benchmarks langr --episodes 20 "${LB[@]}" --out runs/lb/$name-langr
   done
+  $BIN/gea-leaderboard run --agent bc:runs/bc/langr --benchmarks langr --episodes 20 "${LB[@]}" --out runs/lb/bc-langr
+  $BIN/gea-leaderboard run --agent bc:runs/bc/highway --benchmarks highway --tasks highway-fast,merge,roundabout \
+    --episodes 20 "${LB[@]}" --out runs/lb/bc-highway3
+  $BIN/gea-leaderboard run --agent bc:runs/bc/highway-intersection --benchmarks highway --tasks intersection \
+    --episodes 20 "${LB[@]}" --out runs/lb/bc-highway-intersection
   $BIN/gea-leaderboard run --agent gea:runs/gea/ft-domains --benchmarks babyai --tasks $SIX --episodes 100 \
-    --split test --workers 1 --batch-size 10 --video-episodes 0 --out runs/lb/ft-domains-six
+    "${LB[@]}" --out runs/lb/ft-domains-six
+  $BIN/gea-leaderboard run --agent gea:runs/gea/ft-domains --benchmarks metaworld --episodes 5 --split test \
+    --workers 1 --batch-size 15 --video-episodes 0 --out runs/lb/ft-domains-mw
+  $BIN/gea-leaderboard run --agent gea:runs/gea/ft-domains --benchmarks babyai --episodes 100 "${LB[@]}" \
+    --out runs/lb/ft-domains-six  # the six levels' run extended to all 17
 fi
 
 if [[ $STAGE == long ]]; then

@@ -369,11 +369,15 @@ def test_the_shipped_babyai_model_sees_its_frames(make_env):
     assert successes >= 6  # measured 10/10 (session 6); the leaderboard's 20 test episodes: 90%
 
 
-def test_the_shipped_generalist_sees_in_babyai_and_acts_in_metaworld(tmp_path):
-    """gea:generalist (scripts/reproduce_gea_grounding.sh warm): gea:babyai given Meta-World's tokenizer and
-    trained on both. On GoToObj (random: 5%) it finds the object; on button-press-wall, which random
-    never solves (docs/gea.md), it presses the button (measured 2/2 test episodes in 57 and 62 steps)."""
+def test_the_shipped_generalist_sees_in_babyai_acts_in_metaworld_and_plays_langr(tmp_path):
+    """gea:generalist (scripts/reproduce_gea_grounding.sh warm, dart, domains): gea:babyai given Meta-World's
+    tokenizer, trained on both, then on BabyAI, Meta-World, highway and LangR. On GoToObj (random: 5%) it
+    finds the object; on button-press-wall, which random never solves (docs/gea.md), it presses the
+    button; on LangR's new_scenes, where random solves none of 20, it opens and closes the cabinet
+    (measured 3 of the first 8 test episodes: 0, 6 and 7)."""
     pytest.importorskip("metaworld", reason="needs the metaworld extra: pip install -e '.[metaworld]'")
+    # Through the domain: it sets pyglet headless before miniworld loads pyglet.window.
+    pytest.importorskip("gea_envs.domains.home.world", reason="needs the home extra: pip install -e '.[home]'")
     from leaderboard.cli import main as leaderboard
 
     def successes(benchmark: str, task: str, episodes: int) -> list[bool]:
@@ -385,5 +389,6 @@ def test_the_shipped_generalist_sees_in_babyai_and_acts_in_metaworld(tmp_path):
         assert [r["status"] for r in records] == ["ok"] * episodes
         return [bool(r["success"]) for r in records]
 
-    assert sum(successes("babyai", "GoToObj", 10)) >= 6  # the leaderboard's 20 test episodes: 85%
+    assert sum(successes("babyai", "GoToObj", 10)) >= 6  # the leaderboard's 100 test episodes: 98%
     assert sum(successes("metaworld", "button-press-wall", 2)) >= 1
+    assert sum(successes("langr", "new_scenes", 8)) >= 2
