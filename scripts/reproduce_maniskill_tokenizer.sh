@@ -19,11 +19,13 @@ A=runs/data/maniskill-train-actions
 OUT=runs/maniskill-tokenizer-replan
 CODEBOOKS=${CODEBOOKS:-}
 TOK=$OUT/tok-n0.2${CODEBOOKS:+-cb$CODEBOOKS}
-# PlugCharger's expert re-plans since session 9: its actions live in a file of their own.
-ATTEMPTS=(PushCube:24 PickCube:24 StackCube:24 PegInsertionSide:32 PlugCharger:64)
+# The re-planning experts' actions (PlugCharger since session 9, PegInsertionSide since session 13) live in
+# files of their own.
+REPLANNED=" PlugCharger PegInsertionSide "
+ATTEMPTS=(PushCube:24 PickCube:24 StackCube:24 PegInsertionSide:64 PlugCharger:64)
 CHECK=scripts/maniskill_tracking_check.py
 has() { [[ " $STAGES " == *" $1 "* || " $STAGES " == *" all "* ]]; }
-file_of() { local task=$1 n=$2; [[ $task == PlugCharger ]] && echo "$A/$task-replan-0-$n.npz" || echo "$A/$task-0-$n.npz"; }
+file_of() { local task=$1 n=$2; [[ $REPLANNED == *" $task "* ]] && echo "$A/$task-replan-0-$n.npz" || echo "$A/$task-0-$n.npz"; }
 mkdir -p "$OUT" "$A"
 
 if has data; then

@@ -1,4 +1,5 @@
-"""The re-planning PlugCharger expert (gea_envs/domains/maniskill.py REPLAN): state-only, no rendering.
+"""The re-planning insertion experts, PlugCharger and PegInsertionSide (gea_envs/domains/maniskill.py
+REPLAN): state-only, no rendering.
 
 The expert before it tracked a plan made once at reset; a little action noise then put the grasp off
 the plan and the planned insertion missed the receptacle. These tests run the state-only simulator
@@ -72,6 +73,32 @@ def test_replanning_expert_plugs_in_under_noise_where_the_reset_plan_fails(sims)
     tracker = ms.ReplanningTracker(live, ms.REPLAN["PlugCharger"])
     assert run(live, sim_seed, tracker.target, NOISE) is not None
     assert tracker.failure is None
+
+
+# A PegInsertionSide test-split sim seed (the leaderboard's and the closed loop's episode 1, run seed 0)
+# whose reset plan fails within 200 steps even without noise; the re-planning expert inserts the peg in 98.
+PEG_SIM_SEED = 1665587603
+
+
+def test_replanning_peg_expert_inserts_where_the_reset_plan_fails():
+    with skip_without_vulkan():
+        live = ms.make_maniskill_sim("PegInsertionSide-v1", "state", control_mode="pd_joint_delta_pos")
+        planning = ms._ActionRecorder(ms.make_maniskill_sim("PegInsertionSide-v1", "state"))
+    try:
+        assert TEST.start <= PEG_SIM_SEED < TEST.stop
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ms.load_solution("solvePegInsertionSide")(planning, seed=PEG_SIM_SEED, debug=False, vis=False)
+        plan = planning.actions
+        live.reset(seed=PEG_SIM_SEED)
+        assert run(live, PEG_SIM_SEED, lambda t: plan[min(t, len(plan) - 1)], 0.0) is None
+        live.reset(seed=PEG_SIM_SEED)
+        tracker = ms.ReplanningTracker(live, ms.REPLAN["PegInsertionSide"])
+        assert run(live, PEG_SIM_SEED, tracker.target, 0.0) is not None
+        assert tracker.failure is None
+    finally:
+        live.close()
+        planning.env.close()
 
 
 def test_a_planned_move_ends_at_the_pose_it_was_asked_for(sims):

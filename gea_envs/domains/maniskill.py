@@ -32,7 +32,10 @@ have been misses). In ``pd_joint_delta_pos`` its expert therefore *re-plans* (``
 after the other on the live env, each planned when it starts (the mplib planner of ManiSkill's
 ``PandaArmMotionPlanningSolver``) from the joint targets and object poses the env has then; the
 charger is aligned in front of the receptacle from where it actually is, and a jammed insertion
-backs out and tries again. The other four tasks track their reset plan as before.
+backs out and tries again. PegInsertionSide (3 mm of clearance) re-plans the same way since
+session 13 (grasp, carry the peg in front of the hole, align it from where it is in the hand, push
+in, back out and retry), which also solves the episodes whose reset plan fails or runs past 200
+steps. The three cube tasks track their reset plan as before.
 """
 
 from __future__ import annotations
@@ -522,6 +525,45 @@ def plug_charger(sim: Any, plan: LivePlanner) -> Iterator[np.ndarray]:
             return
 
 
+PEG_ENTRY = 0.01  # m: the peg's head this far before the hole's face when it is aligned
+PEG_STAGES = (0.015,)  # m: depths into the hole at which the peg stops and is re-aligned before going on
+PEG_PAST = 0.01  # m: how far past the hole's centre the push aims (success needs the head 15 mm before it)
+
+
+def peg_insertion_side(sim: Any, plan: LivePlanner) -> Iterator[np.ndarray]:
+    """Grasp the peg top-down behind its middle (ManiSkill's solution's grasp), carry it in front of
+    the hole, align it there from where the peg actually is, start it into the hole and align it
+    again there (a peg pushed straight in from outside tilts against the hole's wall and jams ~1 cm
+    short), then push it home along the hole's axis; a push that jams backs out and tries again.
+    Every pose after the grasp is computed when its stage starts, from the peg's pose at that
+    moment (the reset plan computes the insertion from where the peg *should* be in the hand)."""
+    import sapien
+
+    half = sim.peg_half_sizes[0].cpu().numpy().astype(np.float64)  # half length, radius, radius
+    grasp = top_grasp(sim, half * 2, pose_of(sim.peg))
+    grasp = grasp * sapien.Pose([-max(0.05, half[0] / 2 + 0.01), 0, 0])
+    yield from plan.move(grasp * sapien.Pose([0, 0, -0.05]), pace=FAST, accel=FAST_ACCEL)
+    yield from plan.move(grasp, pace=FAST, accel=FAST_ACCEL)
+    yield from plan.grip(GRIPPER_CLOSED)
+    goal = pose_of(sim.goal_pose)  # the peg's pose with its head at the hole's centre
+    clearance = float(sim.box_hole_radii[0]) - half[1]
+    entry = goal * sapien.Pose([-half[0] - PEG_ENTRY, 0, 0])  # the hole's face is half a peg before its centre
+    # The head enters with `clearance` (3 mm) a side; a tilt of the peg moves its head by up to
+    # its length x the angle, so the angle tolerance is a third of the clearance over the length.
+    aligned = Tolerance(clearance / 6, 3e-3, clearance / 3 / (2 * half[0]))
+    inside = Tolerance(clearance / 6, 3e-3, np.pi)  # in the hole, its wall sets the angle
+    for _ in range(INSERT_TRIES):
+        yield from plan.move(tcp_moving(plan, sim.peg, entry), hold_steps=2, pace=FAST, accel=FAST_ACCEL)
+        yield from align_held(plan, sim.peg, entry, aligned)
+        for depth in PEG_STAGES:
+            stage = goal * sapien.Pose([-half[0] + depth, 0, 0])
+            yield from plan.move(tcp_moving(plan, sim.peg, stage), hold_steps=2, pace=0.5)
+            yield from align_held(plan, sim.peg, stage, inside)
+        yield from plan.move(tcp_moving(plan, sim.peg, goal * sapien.Pose([PEG_PAST, 0, 0])), hold_steps=2, pace=0.5)
+        if bool(sim.has_peg_inserted()[0][0]):
+            return
+
+
 @dataclass(frozen=True)
 class Replan:
     program: Callable[[Any, LivePlanner], Iterator[np.ndarray]]
@@ -530,7 +572,10 @@ class Replan:
 
 
 # The tasks whose pd_joint_delta_pos expert re-plans each stage (the others track the reset plan).
-REPLAN: dict[str, Replan] = {"PlugCharger": Replan(plug_charger, 0.5)}
+REPLAN: dict[str, Replan] = {
+    "PlugCharger": Replan(plug_charger, 0.5),
+    "PegInsertionSide": Replan(peg_insertion_side, 0.75),  # the solution's speed
+}
 
 
 class ReplanningTracker:
