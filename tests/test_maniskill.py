@@ -225,8 +225,9 @@ def test_open_loop_expert_refuses_an_episode_it_did_not_drive(push_abs):
 
 def test_only_the_relative_insertion_experts_replan(make_env):
     # pd_joint_pos keeps the open-loop replay of the reset plan; PushCube tracks its reset plan.
-    for task, mode, replans in [("PlugCharger", "pd_joint_pos", False), ("PlugCharger", "pd_joint_delta_pos", True),
-                                ("PegInsertionSide", "pd_joint_delta_pos", True), ("PushCube", "pd_joint_delta_pos", False)]:
+    cases = [("PlugCharger", "pd_joint_pos", False), ("PlugCharger", "pd_joint_delta_pos", True),
+             ("PegInsertionSide", "pd_joint_delta_pos", True), ("PushCube", "pd_joint_delta_pos", False)]
+    for task, mode, replans in cases:
         env = make_or_skip(make_env, f"gea/ManiSkill-{task}-v0", control_mode=mode, render_size=(16, 16))
         assert gea_envs.make_expert(env).replanning is replans
 
