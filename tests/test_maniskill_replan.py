@@ -76,7 +76,7 @@ def test_replanning_expert_plugs_in_under_noise_where_the_reset_plan_fails(sims)
 
 
 # A PegInsertionSide test-split sim seed (the leaderboard's and the closed loop's episode 1, run seed 0)
-# whose reset plan fails within 200 steps even without noise; the re-planning expert inserts the peg in 98.
+# whose reset plan fails within 200 steps even without noise; the re-planning expert inserts the peg in 110 steps.
 PEG_SIM_SEED = 1665587603
 
 

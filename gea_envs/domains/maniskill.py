@@ -489,6 +489,15 @@ def align_held(plan: LivePlanner, held: Any, target: Any, tolerance: Tolerance) 
         yield from plan.move(tcp_moving(plan, held, target), hold_steps=3)
 
 
+def pick_from_above(plan: LivePlanner, grasp: Any) -> Iterator[np.ndarray]:
+    """Reach 5 cm above ``grasp`` (a TCP pose), go down to it and close the gripper, at FAST pace."""
+    import sapien
+
+    yield from plan.move(grasp * sapien.Pose([0, 0, -0.05]), pace=FAST, accel=FAST_ACCEL)
+    yield from plan.move(grasp, pace=FAST, accel=FAST_ACCEL)
+    yield from plan.grip(GRIPPER_CLOSED)
+
+
 def plug_charger(sim: Any, plan: LivePlanner) -> Iterator[np.ndarray]:
     """Grasp the charger's base (tilted 15 degrees, so the fingers clear the receptacle), carry it
     5 cm in front of the receptacle, bring its prongs to 2 mm before the sockets, align them there
@@ -502,9 +511,7 @@ def plug_charger(sim: Any, plan: LivePlanner) -> Iterator[np.ndarray]:
     grasp = grasp * sapien.Pose(q=euler2quat(0, np.deg2rad(15), 0))
     # Free-space moves at 1.4 x the solution's speed (0.7 of the joint limits: ~0.9 action units
     # a step at most, unclipped), to leave time in 200 steps for the aligning and a second push.
-    yield from plan.move(grasp * sapien.Pose([0, 0, -0.05]), pace=FAST, accel=FAST_ACCEL)
-    yield from plan.move(grasp, pace=FAST, accel=FAST_ACCEL)
-    yield from plan.grip(GRIPPER_CLOSED)
+    yield from pick_from_above(plan, grasp)
     goal = pose_of(sim.goal_pose)
     prong = 2 * sim._peg_size[0]  # how far the prongs go in
     front, entry = goal * sapien.Pose([-0.05, 0, 0]), goal * sapien.Pose([-prong - 2e-3, 0, 0])
@@ -542,9 +549,7 @@ def peg_insertion_side(sim: Any, plan: LivePlanner) -> Iterator[np.ndarray]:
     half = sim.peg_half_sizes[0].cpu().numpy().astype(np.float64)  # half length, radius, radius
     grasp = top_grasp(sim, half * 2, pose_of(sim.peg))
     grasp = grasp * sapien.Pose([-max(0.05, half[0] / 2 + 0.01), 0, 0])
-    yield from plan.move(grasp * sapien.Pose([0, 0, -0.05]), pace=FAST, accel=FAST_ACCEL)
-    yield from plan.move(grasp, pace=FAST, accel=FAST_ACCEL)
-    yield from plan.grip(GRIPPER_CLOSED)
+    yield from pick_from_above(plan, grasp)
     goal = pose_of(sim.goal_pose)  # the peg's pose with its head at the hole's centre
     clearance = float(sim.box_hole_radii[0]) - half[1]
     entry = goal * sapien.Pose([-half[0] - PEG_ENTRY, 0, 0])  # the hole's face is half a peg before its centre
