@@ -27,8 +27,10 @@ MS_TASKS=(PushCube PickCube StackCube PegInsertionSide PlugCharger)
 DATA=(runs/data/metaworld-train-64 "${MS_TRAIN[@]}" runs/data/playtable-train-64
       runs/data/highway-train-64 runs/data/dmc-train-64 runs/data/home_pick-train-64 runs/data/home_place-train-64
       runs/data/home_nav-train-64)
-HOME=(home_pick home_place home_nav)
-HELDOUT=(runs/data/metaworld-heldout-64 "$MS_HELDOUT"/*.npz runs/data/playtable-heldout-64
+HOME_BENCHMARKS=(home_pick home_place home_nav)
+MS_HELDOUT_FILES=()
+for task in "${MS_TASKS[@]}"; do MS_HELDOUT_FILES+=("$MS_HELDOUT/$task-64-4.npz"); done
+HELDOUT=(runs/data/metaworld-heldout-64 "${MS_HELDOUT_FILES[@]}" runs/data/playtable-heldout-64
          runs/data/highway-heldout-64 runs/data/dmc-heldout-64 runs/data/home_pick-heldout-64
          runs/data/home_place-heldout-64 runs/data/home_nav-heldout-64)
 TOK=runs/tokenizer/continuous-small-cb$CODEBOOKS
@@ -42,7 +44,7 @@ if [[ $STAGE == all || $STAGE == data ]]; then
   $BIN/gea-collect --benchmark playtable --split train --episodes 5 --render-size 64 --workers 2 --out runs/data/playtable-train-64 --quiet
   $BIN/gea-collect --benchmark metaworld --split train --episodes 10 --render-size 64 --workers 2 --out runs/data/metaworld-train-64 --quiet
   bash scripts/reproduce_maniskill_tokenizer.sh data
-  for home in "${HOME[@]}"; do
+  for home in "${HOME_BENCHMARKS[@]}"; do
     $BIN/gea-collect --benchmark $home --split train --episodes 5 --render-size 64 --workers 2 --out runs/data/$home-train-64 --quiet
   done
   # Disjoint held-out sets (run seed 1; ManiSkill: the train split's attempts 64-67, after the ones above):
@@ -52,16 +54,13 @@ if [[ $STAGE == all || $STAGE == data ]]; then
     --split train --episodes 2 --seed 1 --render-size 64 --out runs/data/dmc-heldout-64 --quiet
   $BIN/gea-collect --benchmark highway --tasks racetrack --split train --episodes 2 --seed 1 --render-size 64 --out runs/data/highway-heldout-64 --quiet
   $BIN/gea-collect --benchmark playtable --split train --episodes 1 --seed 1 --render-size 64 --out runs/data/playtable-heldout-64 --quiet
-  for home in "${HOME[@]}"; do
+  for home in "${HOME_BENCHMARKS[@]}"; do
     $BIN/gea-collect --benchmark $home --split train --episodes 1 --seed 1 --render-size 64 --workers 2 --out runs/data/$home-heldout-64 --quiet
   done
   for task in "${MS_TASKS[@]}"; do
     f=$MS_HELDOUT/$task-64-4.npz
     [[ -f $f ]] || $BIN/python $CHECK "$task" 4 --start 64 --seeds closed-loop --split train --save-actions "$f" | tail -1
   done
-  HELDOUT=(runs/data/metaworld-heldout-64 "$MS_HELDOUT"/*.npz runs/data/playtable-heldout-64
-           runs/data/highway-heldout-64 runs/data/dmc-heldout-64 runs/data/home_pick-heldout-64
-           runs/data/home_place-heldout-64 runs/data/home_nav-heldout-64)
 fi
 
 if [[ $STAGE == all || $STAGE == train ]]; then
