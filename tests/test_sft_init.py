@@ -114,12 +114,12 @@ def test_an_interrupted_fine_tuning_resumes_to_identical_weights(data, tmp_path)
         train(config(data, tmp_path / "cut", init="tiny"), log=lambda *a: None)
 
 
-def continuous_data(root: Path) -> Path:
+def continuous_data(root: Path, benchmark: str = "reacher2d") -> Path:
     """One 2-step episode of a made-up continuous-action benchmark, in gea-collect's layout."""
     from gea_api.datasets.native import DATA_DIR, RecordedEpisode, shard_name, write_shard
     from gea_envs.core import EmbodimentSpec
 
-    spec = EmbodimentSpec(benchmark="reacher2d", task="reach", domain="test", embodiment="arm",
+    spec = EmbodimentSpec(benchmark=benchmark, task="reach", domain="test", embodiment="arm",
                           action_type="continuous", control="joint velocity", agent_description="a 2-joint arm",
                           actions_description="2 joint velocities", simulator="none", camera="front",
                           action_dim=2)
@@ -169,5 +169,45 @@ def test_init_without_an_action_tokenizer_can_be_given_one_for_a_continuous_doma
     tuned = GEAModel.load(trained)
     assert tuned.action_tokenizer is not None and tuned.action_tokenizer.vocab_range == codes
     assert json.loads((trained / "run.json").read_text())["identity"]["action_tokenizer"] == str(tmp_path / "tok")
-    with pytest.raises(ValueError, match="already has an action tokenizer"):
-        tuned.with_action_tokenizer(tokenizer)
+    assert tuned.with_action_tokenizer(tokenizer).action_tokenizer.vocab_range == codes  # its own: no change
+    retrained, _ = train_tokenizer(load_actions([other], val_fraction=0.0, log=lambda *a: None),
+                                   get_config("tiny").with_(updates=5), seed=1, log_every=1000, log=lambda *a: None)
+    with pytest.raises(ValueError, match=r"already has an action tokenizer and the new one does not extend it "
+                                         r"\(the weights differ"):
+        tuned.with_action_tokenizer(retrained)
+
+
+def test_init_takes_a_tokenizer_that_extends_its_own_and_refuses_one_that_changes_its_codes(tmp_path):
+    # gea:generalist has Meta-World's tokenizer; a new continuous domain joins through its statistics
+    # alone (python -m gea_agent.tokenizer.extend), so every Meta-World action keeps its tokens.
+    from gea_agent.mllm.sft import load_init, with_init_settings
+    from gea_agent.tokenizer import ActionTokenizer
+    from gea_agent.tokenizer.extend import main as extend
+
+    other = continuous_data(tmp_path / "reacher3d", benchmark="reacher3d")  # statistics are keyed by dataset name
+    base_dir = resolve_checkpoint("gea", "generalist")
+    assert extend(["--tokenizer", str(base_dir / "action_tokenizer"), "--data", str(other),
+                   "--out", str(tmp_path / "tok")]) == 0
+    settings = config(other, tmp_path / "run", init="generalist", action_tokenizer=str(tmp_path / "tok"), steps=2)
+    base = GEAModel.load(base_dir)
+    warm = load_init(with_init_settings(settings), open_sources(settings.data))
+    assert sorted(warm.action_tokenizer.stats) == ["metaworld", "reacher3d"]
+    assert warm.action_tokenizer.vocab_range == base.action_tokenizer.vocab_range
+    moves = np.random.default_rng(0).uniform(-1, 1, (64, 4)).astype(np.float32)
+    assert np.array_equal(warm.action_tokenizer.token_ids(warm.action_tokenizer.encode(moves, "metaworld")),
+                          base.action_tokenizer.token_ids(base.action_tokenizer.encode(moves, "metaworld")))
+    tuned = GEAModel.load(train(settings, log=lambda *a: None))
+    assert sorted(tuned.action_tokenizer.stats) == ["metaworld", "reacher3d"]
+
+    nudged = ActionTokenizer.load(tmp_path / "tok")
+    with torch.no_grad():
+        next(nudged.model.parameters()).add_(1e-3)
+    nudged.save(tmp_path / "nudged")
+    renormalised = ActionTokenizer.load(tmp_path / "tok")
+    renormalised.stats["metaworld"].high = renormalised.stats["metaworld"].high * 2
+    renormalised.save(tmp_path / "renormalised")
+    for name, why in (("nudged", r"the weights differ \(encoder"),
+                      ("renormalised", r"its statistics of .metaworld. differ\)")):
+        with pytest.raises(ValueError, match=rf"--action-tokenizer .*{name} does not extend the action tokenizer "
+                                             rf"of --init generalist \({why}"):
+            with_init_settings(replace(settings, action_tokenizer=str(tmp_path / name)))

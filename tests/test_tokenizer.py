@@ -139,6 +139,36 @@ def test_save_and_load_give_an_identical_tokenizer(tmp_path, data, trained):
     assert loaded.info["updates"] == 400
 
 
+def test_extending_a_tokenizer_adds_statistics_and_keeps_every_code(data, trained):
+    from gea_agent.tokenizer.extend import extends, with_datasets
+
+    tokenizer, _ = trained
+    arm3 = ActionData("arm3", 5 * structured_actions(1000, 3, 4), 5 * structured_actions(200, 3, 5), (10, 2))
+    extended, added = with_datasets(tokenizer, {**data, "arm3": arm3})
+    assert added == ["arm3"] and sorted(extended.stats) == ["arm3", "arm4", "arm7"]
+    assert sorted(tokenizer.stats) == ["arm4", "arm7"]  # the original is untouched
+    assert extends(extended, tokenizer) is None
+    assert extends(tokenizer, extended) == "it lacks the statistics of 'arm3'"
+    for name in ("arm4", "arm7"):
+        actions = data[name].heldout
+        np.testing.assert_array_equal(extended.encode(actions, name), tokenizer.encode(actions, name))
+    stats = extended.stats["arm3"]
+    assert stats.kind == tokenizer.config.normalization and stats.count == 1000
+    normalised = stats.normalize(arm3.train)  # the new normaliser maps its actions to the codebooks' range
+    assert normalised.min() == pytest.approx(-1, abs=1e-5) and normalised.max() == pytest.approx(1, abs=1e-5)
+    assert extended.reconstruct(arm3.heldout, "arm3").shape == (200, 3)
+    # A declared action range replaces the min/max (minmax only): arm3's actions keep their own scale.
+    declared, _ = with_datasets(tokenizer, {"arm3": arm3}, ranges={"arm3": (-20.0, 20.0)})
+    assert declared.stats["arm3"].low.tolist() == [-20.0] * 3 and declared.stats["arm3"].high.tolist() == [20.0] * 3
+    np.testing.assert_allclose(declared.stats["arm3"].normalize(arm3.train), arm3.train / 20, atol=1e-6)
+    with pytest.raises(ValueError, match="declared action ranges replace minmax statistics"):
+        with_datasets(train(data, TINY.with_(updates=2, normalization="zscore"), log=lambda m: None)[0],
+                      {"arm3": arm3}, ranges={"arm3": (-1.0, 1.0)})
+    wide = ActionData("arm9", structured_actions(100, 9, 6), structured_actions(10, 9, 7), (1, 1))
+    with pytest.raises(ValueError, match=r"'arm9' has 9-dim actions; this tokenizer encodes at most 7"):
+        with_datasets(tokenizer, {"arm9": wide})
+
+
 def test_heldout_split_is_by_episode_and_stable():
     picks = [is_heldout("metaworld", "reach", e, 0.2) for e in range(2000)]
     assert picks == [is_heldout("metaworld", "reach", e, 0.2) for e in range(2000)]

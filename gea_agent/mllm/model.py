@@ -423,7 +423,8 @@ class GEAModel(nn.Module):
         return cls(backbone, text_tokenizer, action_tokenizer, config)
 
     def with_action_tokenizer(self, action_tokenizer: Any, check_texts: Sequence[str] = ()) -> GEAModel:
-        """This model (its weights, shared) given an action tokenizer it lacks, so it can learn a continuous domain.
+        """This model (its weights, shared) given an action tokenizer it lacks, so it can learn a continuous domain,
+        or one that extends its own with other datasets' statistics (:func:`gea_agent.tokenizer.extend.extends`).
 
         The codes take the ids just after the text vocabulary, as :meth:`build` places them; the
         embedding (tied or not) grows where they do not fit, and the new rows train from transformers'
@@ -431,7 +432,13 @@ class GEAModel(nn.Module):
         Meta-World (``gea-sft --init babyai --action-tokenizer DIR``).
         """
         if self.action_tokenizer is not None:
-            raise ValueError("the model already has an action tokenizer; its codes are part of what it learned")
+            from gea_agent.tokenizer.extend import extends
+
+            difference = extends(action_tokenizer, self.action_tokenizer)
+            if difference is not None:
+                raise ValueError("the model already has an action tokenizer and the new one does not extend it "
+                                 f"({difference}); its codes are part of what the model learned")
+            return GEAModel(self.backbone, self.text_tokenizer, action_tokenizer, self.config)  # rebased there
         base = len(self.text_tokenizer)
         action_range = rebased(action_tokenizer, base).vocab_range
         check_action_range_free(self.text_tokenizer, check_texts, action_range)

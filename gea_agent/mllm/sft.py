@@ -131,9 +131,14 @@ def with_init_settings(config: SFTConfig) -> SFTConfig:
     model = GEAConfig.from_dict(json.loads((path / CONFIG_FILE).read_text()))
     size = model.backbone
     # A checkpoint without an action tokenizer may be given one (GEAModel.with_action_tokenizer);
-    # one that has a tokenizer keeps it.
+    # one that has a tokenizer keeps it, or takes one that extends it with other datasets' statistics
+    # (python -m gea_agent.tokenizer.extend: the same codes, so what the model learned stays valid).
     has_tokenizer = (path / ACTION_TOKENIZER_DIR).is_dir()
-    tokenizer = None if has_tokenizer else config.action_tokenizer
+    tokenizer = config.action_tokenizer
+    if has_tokenizer and tokenizer:
+        check_extends(tokenizer, path / ACTION_TOKENIZER_DIR, config.init)
+    elif has_tokenizer:
+        tokenizer = None
     fixed = dict(action_tokenizer=tokenizer, backbone=size.name, context=model.context, text_vocab=None,
                  image_size=size.image_size, visual_tokens=model.visual_tokens, vision_stem=size.vision_stem,
                  frame_summary=size.frame_summary, patch_size=size.patch_size)
@@ -146,10 +151,23 @@ def with_init_settings(config: SFTConfig) -> SFTConfig:
     return replace(config, **fixed)
 
 
+def check_extends(tokenizer_dir: str, checkpoint_tokenizer_dir: Path, init: str) -> None:
+    """Refuse, saying why, an ``--action-tokenizer`` that is not the ``--init`` checkpoint's own plus statistics."""
+    from gea_agent.tokenizer import ActionTokenizer
+    from gea_agent.tokenizer.extend import extends
+
+    difference = extends(ActionTokenizer.load(tokenizer_dir), ActionTokenizer.load(checkpoint_tokenizer_dir))
+    if difference is not None:
+        raise ValueError(f"--action-tokenizer {tokenizer_dir} does not extend the action tokenizer of --init {init} "
+                         f"({difference}): the model's codes would change meaning. Leave it out, or make one with "
+                         f"python -m gea_agent.tokenizer.extend --tokenizer {checkpoint_tokenizer_dir} --data DIRS "
+                         "--out DIR")
+
+
 def load_init(config: SFTConfig, sources: dict[str, Any]) -> GEAModel:
     """The ``--init`` model, after checking that it can encode every action of the data."""
     model = GEAModel.load(init_checkpoint(config))
-    if config.action_tokenizer:  # with_init_settings lets one through only for a checkpoint without one
+    if config.action_tokenizer:  # with_init_settings lets one through for a checkpoint without one or one it extends
         from gea_agent.tokenizer import ActionTokenizer
 
         model = model.with_action_tokenizer(ActionTokenizer.load(config.action_tokenizer),
