@@ -198,6 +198,74 @@ if [[ $STAGE == domains ]]; then  # session 11: highway's meta-action tasks and 
     --out runs/lb/ft-domains-six  # the six levels' run extended to all 17
 fi
 
+if [[ $STAGE == home ]]; then  # session 15: Home (HomePick / HomePlace / HomeNav) in the generalist's data (not shipped)
+  HIGHWAY=highway-fast,merge,roundabout,intersection
+  HOMES=(home_pick home_place home_nav)
+  # The start: session 11's gea:generalist (still the shipped one), taken from git history.
+  START=runs/gea/generalist-s11
+  [[ -f $START/gea.json ]] || { mkdir -p $START && git archive 0864b55 gea_agent/checkpoints/gea-generalist \
+    | tar -x --strip-components=3 -C $START; }
+  for home in "${HOMES[@]}"; do  # 25 expert episodes a task (20 + 10 + 10 tasks), 4.4 min; held out 2 a task
+    $BIN/gea-collect --benchmark $home --split train --episodes 25 --render-size 128 --workers 1 --chunk-size 25 \
+      --out runs/data/$home-train-128 --quiet
+    $BIN/gea-collect --benchmark $home --split train --episodes 2 --seed 1 --render-size 128 --workers 1 \
+      --chunk-size 25 --out runs/data/$home-heldout-128 --quiet
+  done
+  # Replay of the domains it knows, smaller than session 11's sets (30 min of one core in all).
+  $BIN/gea-collect --benchmark babyai --split train --episodes 300 --render-size 128 --workers 1 --chunk-size 100 \
+    --out runs/data/babyai-train-128-5k --quiet
+  $BIN/gea-collect --benchmark babyai --split train --episodes 25 --seed 1 --render-size 128 --workers 1 \
+    --chunk-size 50 --out runs/data/babyai-heldout-128 --quiet
+  $BIN/gea-collect --benchmark langr --tasks train --episodes 1500 --workers 1 --chunk-size 100 \
+    --out runs/data/langr-train-128-1500 --quiet
+  $BIN/gea-collect --benchmark langr --tasks train --episodes 100 --seed 1 --workers 1 --chunk-size 100 \
+    --out runs/data/langr-heldout-128 --quiet
+  $BIN/gea-collect --benchmark metaworld --split train --episodes 5 --render-size 128 --workers 1 \
+    --out runs/data/metaworld-train-128-5 --quiet
+  $BIN/gea-collect --benchmark highway --tasks ${HIGHWAY//,/ } --episodes 25 --render-size 128 --workers 1 \
+    --chunk-size 25 --out runs/data/highway-train-128-25 --quiet
+  # Home joins through its normalisers alone: the generalist's Meta-World codebooks, every code unchanged,
+  # over Home's declared action range [-1, 1] (min/max would put Place's "hold" next to its release).
+  TOK=runs/tokenizer/generalist-home
+  [[ -f $TOK/tokenizer.json ]] || $BIN/python -m gea_agent.tokenizer.extend --declared-range \
+    --tokenizer $START/action_tokenizer --data runs/data/{home_pick,home_place,home_nav}-train-128 --out $TOK
+  $BIN/python benchmarks/tokenizer_closed_loop.py --tokenizer $TOK --benchmark home_pick --episodes 3 --render-size 64 \
+    --tasks red-ball blue-key rubber-duck traffic-cone --json $TOK/closed-loop-home_pick.json
+  $BIN/python benchmarks/tokenizer_closed_loop.py --tokenizer $TOK --benchmark home_place --episodes 3 \
+    --render-size 64 --tasks table fridge shelf --json $TOK/closed-loop-home_place.json
+  $BIN/python benchmarks/tokenizer_closed_loop.py --tokenizer $TOK --benchmark home_nav --episodes 3 --render-size 64 \
+    --tasks sofa bed sink --json $TOK/closed-loop-home_nav.json
+  $BIN/gea-sft --init $START --action-tokenizer $TOK --data runs/data/babyai-train-128-5k \
+    runs/data/metaworld-train-128-5 runs/data/highway-train-128-25 runs/data/langr-train-128-1500 \
+    runs/data/{home_pick,home_place,home_nav}-train-128 \
+    --val-data runs/data/babyai-heldout-128 runs/data/langr-heldout-128 runs/data/{home_pick,home_place,home_nav}-heldout-128 \
+    --weights babyai=2,highway=0.5,langr=0.5,home_pick=0.5,home_place=0.5,home_nav=0.5 --steps 4000 --batch-size 16 \
+    --lr 2e-4 --warmup-fraction 0.02 --log-every 250 --save-every 1000 --val-every 1000 --out runs/gea/ft-home
+  # The same data with Home's share raised from 0.27 to 0.47, 4,000 more updates from ft-home.
+  $BIN/gea-sft --init runs/gea/ft-home --data runs/data/babyai-train-128-5k \
+    runs/data/metaworld-train-128-5 runs/data/highway-train-128-25 runs/data/langr-train-128-1500 \
+    runs/data/{home_pick,home_place,home_nav}-train-128 \
+    --val-data runs/data/babyai-heldout-128 runs/data/langr-heldout-128 runs/data/{home_pick,home_place,home_nav}-heldout-128 \
+    --weights babyai=2,highway=0.5,langr=0.5,home_pick=1.5,home_place=1,home_nav=1 --steps 4000 --batch-size 16 \
+    --lr 2e-4 --warmup-fraction 0.02 --log-every 250 --save-every 1000 --val-every 1000 --out runs/gea/ft-home2
+  $BIN/python benchmarks/gea_grounding.py --checkpoint runs/gea/ft-home \
+    --data runs/data/{home_pick,home_place,home_nav}-heldout-128 --samples 300
+  LB=(--split test --workers 1 --batch-size 10 --video-episodes 0)
+  for agent in gea:runs/gea/ft-home random; do
+    name=${agent##*/}
+    for home in "${HOMES[@]}"; do
+      $BIN/gea-leaderboard run --agent $agent --benchmarks $home --episodes 10 "${LB[@]}" --out runs/lb/$name-$home
+    done
+  done
+  $BIN/gea-leaderboard run --agent gea:runs/gea/ft-home2 --benchmarks home_pick --episodes 10 "${LB[@]}" \
+    --out runs/lb/ft-home2-home_pick
+  $BIN/gea-leaderboard paired runs/lb/ft-home-home_pick runs/lb/random-home_pick
+  $BIN/gea-leaderboard paired runs/lb/ft-home2-home_pick runs/lb/random-home_pick
+  # The shipped generalist on the same six levels (the baseline for a paired comparison).
+  $BIN/gea-leaderboard run --agent gea:$START --benchmarks babyai --tasks $SIX --episodes 100 "${LB[@]}" \
+    --out runs/lb/generalist-s11-six
+fi
+
 if [[ $STAGE == long ]]; then
   $BIN/gea-sft --data runs/data/babyai-train-128 --val-data runs/data/babyai-heldout-128 "${COMMON[@]}" \
     --vision-stem conv --steps 40000 --lr 2e-3 --warmup-fraction 0.01 --val-every 500 --val-samples 256 \
