@@ -261,6 +261,20 @@ if [[ $STAGE == home ]]; then  # session 15: Home (HomePick / HomePlace / HomeNa
     --out runs/lb/ft-home2-home_pick
   $BIN/gea-leaderboard paired runs/lb/ft-home-home_pick runs/lb/random-home_pick
   $BIN/gea-leaderboard paired runs/lb/ft-home2-home_pick runs/lb/random-home_pick
+  # The BC reference on HomePick: 25 episodes a task, then 250 (same seed stream, same 1,500 updates).
+  BC=(--val-episodes-per-task 0 --extractor patch_cnn --patch 8 --layer-norm --image-size 128 --eval-every 500
+      --log-every 100 --steps 1500)
+  $BIN/gea-collect --benchmark home_pick --split train --episodes 250 --render-size 128 --workers 1 --chunk-size 50 \
+    --out runs/data/home_pick-train-128-250 --quiet
+  $BIN/gea-bc --data runs/data/home_pick-train-128 --val-data runs/data/home_pick-heldout-128 "${BC[@]}" \
+    --out runs/bc/home_pick
+  $BIN/gea-bc --data runs/data/home_pick-train-128-250 --val-data runs/data/home_pick-heldout-128 "${BC[@]}" \
+    --out runs/bc/home_pick-250
+  for run in home_pick:bc-home_pick home_pick-250:bc250-home_pick; do
+    $BIN/gea-leaderboard run --agent bc:runs/bc/${run%%:*} --benchmarks home_pick --episodes 10 "${LB[@]}" \
+      --out runs/lb/${run#*:}
+    $BIN/gea-leaderboard paired runs/lb/${run#*:} runs/lb/random-home_pick
+  done
   # The shipped generalist on the same six levels (the baseline for a paired comparison).
   $BIN/gea-leaderboard run --agent gea:$START --benchmarks babyai --tasks $SIX --episodes 100 "${LB[@]}" \
     --out runs/lb/generalist-s11-six
