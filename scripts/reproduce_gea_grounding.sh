@@ -270,7 +270,9 @@ if [[ $STAGE == home ]]; then  # session 15: Home (HomePick / HomePlace / HomeNa
     --out runs/bc/home_pick
   $BIN/gea-bc --data runs/data/home_pick-train-128-250 --val-data runs/data/home_pick-heldout-128 "${BC[@]}" \
     --out runs/bc/home_pick-250
-  for run in home_pick:bc-home_pick home_pick-250:bc250-home_pick; do
+  $BIN/gea-bc --data runs/data/home_pick-train-128-250 --val-data runs/data/home_pick-heldout-128 "${BC[@]}" \
+    --frame-stack 8 --out runs/bc/home_pick-250-fs8
+  for run in home_pick:bc-home_pick home_pick-250:bc250-home_pick home_pick-250-fs8:bc250fs8-home_pick; do
     $BIN/gea-leaderboard run --agent bc:runs/bc/${run%%:*} --benchmarks home_pick --episodes 10 "${LB[@]}" \
       --out runs/lb/${run#*:}
     $BIN/gea-leaderboard paired runs/lb/${run#*:} runs/lb/random-home_pick
