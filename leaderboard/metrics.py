@@ -107,6 +107,7 @@ class TaskScore:
     mean_length: float
     invalid_actions: int
     paper: float | None = None
+    ci: tuple[float, float] | None = None  # 95% bootstrap CI of ``score`` over this task's episodes
 
 
 @dataclass
@@ -150,12 +151,14 @@ def task_scores(records: list[EpisodeRecord], benchmarks: BenchmarksFile) -> dic
         ok = [r for r in group if r.status == "ok"]
         bench = benchmarks.benchmarks.get(key)
         paper = bench.tasks[task].paper_score if bench and task in bench.tasks else None
+        values = task_values(bench, task, group)
         scores[(key, task)] = TaskScore(
             benchmark=key,
             task=task,
             episodes=len(group),
             errors=len(group) - len(ok),
-            score=task_values(bench, task, group).score,
+            score=values.score,
+            ci=task_ci(values),
             success_rate=100.0 * sum(r.success for r in ok) / len(group),
             mean_return=float(np.mean([r.episode_return for r in ok])) if ok else float("nan"),
             mean_length=float(np.mean([r.length for r in ok])) if ok else float("nan"),
@@ -237,6 +240,18 @@ def bootstrap_aggregates(tasks: list[TaskValues], reps: int = BOOTSTRAP_REPS, se
         "mean": (float(point[0]), (float(intervals[0][0]), float(intervals[1][0]))),
         "iqm": (float(point[1]), (float(intervals[0][1]), float(intervals[1][1]))),
     }
+
+
+def task_ci(values: TaskValues, reps: int = BOOTSTRAP_REPS, seed: int = 0) -> tuple[float, float] | None:
+    """95% percentile-bootstrap CI of one task's score, resampling its episodes (None under 2 episodes).
+
+    The same resampling as the benchmark CIs, on one task: per-level comparisons (is RL's gain on
+    this level outside the noise?) read it. A task whose episodes all agree gets a zero-width interval.
+    """
+    if len(values.values) < 2:
+        return None
+    low, high = _bootstrap_numpy([values], reps, seed)[:, 0]
+    return float(low), float(high)
 
 
 def benchmark_scores(records: list[EpisodeRecord], benchmarks: BenchmarksFile) -> list[BenchmarkScore]:

@@ -131,12 +131,13 @@ def task_table(runs: list[RunScores], benchmark: str) -> Table:
                 tasks += [t.task] if t.task not in tasks else []
                 notes = [f"{t.errors} err"] * bool(t.errors)
                 notes += [f"{t.invalid_actions} invalid"] * bool(t.invalid_actions)
-                column[t.task] = _fmt(t.score) + (f" ({', '.join(notes)})" if notes else "")
+                ci = f" [{t.ci[0]:.1f}, {t.ci[1]:.1f}]" if t.ci else ""
+                column[t.task] = _fmt(t.score) + ci + (f" ({', '.join(notes)})" if notes else "")
                 paper[t.task] = t.paper
         cells.append(column)
     headers = ["Task"] + [r.label for r in runs] + ["GEA (paper)"]
     rows = [[t] + [c.get(t, "–") for c in cells] + [_fmt(paper.get(t))] for t in tasks]
-    return Table(f"{name}: per-task score (%)", headers, rows)
+    return Table(f"{name}: per-task score (%) [95% bootstrap CI over the task's episodes]", headers, rows)
 
 
 def to_markdown(table: Table) -> str:
@@ -167,13 +168,13 @@ def tasks_csv(runs: list[RunScores]) -> str:
     buffer = io.StringIO()
     writer = csv.writer(buffer)
     writer.writerow(["run", "benchmark", "task", "score", "success_rate", "mean_return", "mean_length", "episodes",
-                     "errors", "invalid_actions", "paper_gea"])
+                     "errors", "invalid_actions", "paper_gea", "ci_low", "ci_high"])
     for run in runs:
         for s in run.benchmarks:
             for t in s.tasks:
                 writer.writerow([run.label, s.benchmark, t.task, _num(t.score), _num(t.success_rate),
                                  _num(t.mean_return), _num(t.mean_length), t.episodes, t.errors, t.invalid_actions,
-                                 _num(t.paper)])
+                                 _num(t.paper), _num(t.ci[0] if t.ci else None), _num(t.ci[1] if t.ci else None)])
     return buffer.getvalue()
 
 

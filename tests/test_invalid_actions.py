@@ -76,15 +76,15 @@ def test_under_noop_the_episodes_are_scored_and_the_invalid_actions_counted(fixt
     assert {t: (r["errors"], r["invalid_actions"], r["score"], r["mean_length"]) for t, r in rows.items()} == {
         "fine": ("0", "2", "100", "2"), "slow": ("0", "10", "100", "10")}
     markdown = (out / "results.md").read_text()
-    assert "| fine | 100.0 (2 invalid) | 50.0 |" in markdown
-    assert "| slow | 100.0 (10 invalid) | – |" in markdown
+    assert "| fine | 100.0 [100.0, 100.0] (2 invalid) | 50.0 |" in markdown
+    assert "| slow | 100.0 [100.0, 100.0] (10 invalid) | – |" in markdown
     agents = agents_rows(markdown)
     assert agents[0].endswith("| IQM [95% CI] | Invalid actions |")
     assert agents[2].startswith(f"| {AGENT} | not stated | Fixture | 2 / 4 | 100.0") and agents[2].endswith("| 12 |")
     assert "invalid-action mode noop" in markdown
     page = (out / "index.html").read_text()
     assert "<th>Invalid actions</th>" in page and "<td class='num'>12</td>" in page  # the Agents table
-    assert "100.0 (10 invalid)" in page and "<td>noop</td>" in page  # per-task table; the header's mode
+    assert "100.0 [100.0, 100.0] (10 invalid)" in page and "<td>noop</td>" in page  # per-task table; the header's mode
 
 
 def test_the_invalid_action_mode_is_part_of_the_resume_identity(fixture_benchmarks, tmp_path, capsys):

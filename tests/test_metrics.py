@@ -219,6 +219,27 @@ def test_no_ci_while_a_task_has_a_single_episode():
     assert score.score == pytest.approx(75.0) and score.mean_ci is None and score.iqm_ci is None
 
 
+def test_each_task_has_a_bootstrap_ci_of_its_own_score():
+    # Pickup: 100 episodes, 50 successes: sd sqrt(0.25 / 100) = 5 points, so 50 -/+ 1.96 * 5 = [40.2, 59.8].
+    # GoToRedBall: 4 of 4, every resample 100%: [100, 100]. GoToObj: one episode, no CI.
+    records = (successes("Pickup", [True, False] * 50) + successes("GoToRedBall", [True] * 4)
+               + successes("GoToObj", [False]))
+    tasks = {t.task: t for t in only(records, load_benchmarks()).tasks}
+    low, high = tasks["Pickup"].ci
+    assert low == pytest.approx(40.2, abs=1.5) and high == pytest.approx(59.8, abs=1.5)
+    assert tasks["GoToRedBall"].ci == (100.0, 100.0)
+    assert tasks["GoToObj"].ci is None
+
+
+def test_a_task_ci_follows_the_benchmarks_scoring_rule():
+    # pong (random -20, reference 20), abs_human: returns 0 and 20 alternate, mean 10 -> |10 + 20| / 40 = 75%.
+    benchmarks = games("abs_human")
+    (pong,) = only(returns(benchmarks, "games", "pong", [0.0, 20.0] * 20), benchmarks).tasks
+    assert pong.score == pytest.approx(75.0)
+    low, high = pong.ci
+    assert 60.0 < low < 75.0 < high < 90.0
+
+
 @pytest.mark.parametrize("tasks", range(1, 10))
 def test_the_iqm_is_rliables_for_any_number_of_tasks(tasks):
     from rliable import metrics as rly_metrics

@@ -146,8 +146,10 @@ def test_per_task_table_is_sortable_and_the_page_carries_its_script(compare_page
     _, page = compare_page
     (tasks,) = page.find_all("table", "tasks")
     assert "sortable" in tasks.attrs["class"].split()
-    assert rows(tasks) == [["GoToRedBall", "100.0", "50.0", "0.0 (128 invalid)", "97.0"],
-                           ["GoToObj", "100.0", "0.0 (1 err)", "0.0 (192 invalid)", "100.0"]]
+    assert rows(tasks) == [["GoToRedBall", "100.0 [100.0, 100.0]", "50.0 [0.0, 100.0]",
+                            "0.0 [0.0, 0.0] (128 invalid)", "97.0"],
+                           ["GoToObj", "100.0 [100.0, 100.0]", "0.0 [0.0, 0.0] (1 err)", "0.0 [0.0, 0.0] (192 invalid)",
+                            "100.0"]]
     script = page.find_all("script")[-1].all_text()
     assert "table.sortable" in script and "addEventListener('click'" in script
     assert not [n for n in page.find_all("script") + page.find_all("link") + page.find_all("img")
@@ -246,8 +248,10 @@ def test_compare_report_of_three_agents_renders_in_chromium(tmp_path):
     assert all(state >= 1 and width > 0 and duration > 0 for state, width, duration in seen["videos"]), seen["videos"]
     assert len(seen["heat"]) == 2 * 3 and len(set(seen["heat"])) >= 2, "the heat map is coloured by score"
     assert seen["tables"] >= 5
-    # The random agent's column (GoToRedBall 50.0, GoToObj 0.0 with these seeds, as the run printed).
-    assert seen["asc"] == sorted(seen["before"], key=float) != seen["before"], "a click sorts the rows"
+    # The random agent's column (GoToRedBall 50.0, GoToObj 0.0 with these seeds, as the run printed),
+    # each cell its score and then its CI: rows sort by the score.
+    assert seen["asc"] == sorted(seen["before"], key=lambda cell: float(cell.split()[0])) != seen["before"], \
+        "a click sorts the rows"
     assert seen["desc"] == seen["asc"][::-1], "a second click reverses the order"
 
     shot = tmp_path / "shot.png"
