@@ -4,6 +4,7 @@ frozen weights, exact resume and an end-to-end BabyAI run whose checkpoint plays
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
 from pathlib import Path
@@ -31,7 +32,7 @@ from gea_agent.rl.ppo import (  # noqa: E402
     normalized_entropy,
     ppo_policy_loss,
 )
-from gea_agent.rl.train import RLConfig, train  # noqa: E402
+from gea_agent.rl.train import RLConfig, critic_states, train  # noqa: E402
 
 torch.set_num_threads(1)
 LEVEL = "GoToRedBallNoDists"
@@ -357,9 +358,12 @@ def test_describe_reports_offline_arms_on_top_of_the_base_budget(tmp_path):
     assert describe(str(fine_tune)) == f"SFT fine-tune 2,000 updates x 16 spans on runs/data/successes; from {base}"
 
 
-def test_an_interrupted_run_resumes_to_bit_identical_weights(checkpoint, tmp_path):
-    # Joint SFT off and LoRA dropout on: the dropout masks draw from the saved torch RNG.
-    full = train(rl_config(checkpoint, tmp_path / "full", updates=3), log=lambda *a: None)
+@pytest.mark.parametrize("critic_state", ["none", "step"])
+def test_an_interrupted_run_resumes_to_bit_identical_weights(checkpoint, tmp_path, critic_state):
+    # Joint SFT off and LoRA dropout on: the dropout masks draw from the saved torch RNG. With the
+    # critic reading the episode step, the steps of the episodes under way resume too.
+    config = functools.partial(rl_config, critic_state=critic_state)
+    full = train(config(checkpoint, tmp_path / "full", updates=3), log=lambda *a: None)
 
     class Interrupt(Exception):
         pass
@@ -369,9 +373,9 @@ def test_an_interrupted_run_resumes_to_bit_identical_weights(checkpoint, tmp_pat
             raise Interrupt  # after update 3's optimisation, before its checkpoint: update 2's is the latest
 
     with pytest.raises(Interrupt):
-        train(rl_config(checkpoint, tmp_path / "cut", updates=3), log=cut_at_update_3)
+        train(config(checkpoint, tmp_path / "cut", updates=3), log=cut_at_update_3)
     messages: list[str] = []
-    resumed = train(rl_config(checkpoint, tmp_path / "cut", updates=3), log=messages.append)
+    resumed = train(config(checkpoint, tmp_path / "cut", updates=3), log=messages.append)
     assert any("resuming" in m and "after update 2" in m for m in messages)
     a = torch.load(tmp_path / "full" / "train_state" / "state.pt", weights_only=False)["actor"]
     b = torch.load(tmp_path / "cut" / "train_state" / "state.pt", weights_only=False)["actor"]
@@ -386,7 +390,39 @@ def test_an_interrupted_run_resumes_to_bit_identical_weights(checkpoint, tmp_pat
 
     assert rows("full") == rows("cut") and len(rows("full")) == 3
     with pytest.raises(ValueError, match="other settings"):
-        train(rl_config(checkpoint, tmp_path / "cut", updates=3, lr=1e-4), log=lambda *a: None)
+        train(config(checkpoint, tmp_path / "cut", updates=3, lr=1e-4), log=lambda *a: None)
+
+
+def test_the_critic_reads_the_episode_step_when_asked_and_the_policy_does_not(checkpoint, tmp_path):
+    assert critic_states(rl_config(checkpoint, tmp_path), np.array([0, 50])) is None
+    steps = critic_states(rl_config(checkpoint, tmp_path, critic_state="step"), np.array([0, 50, 250]))
+    assert torch.equal(steps, torch.tensor([[0.0], [0.5], [2.5]]))
+    plain = train(rl_config(checkpoint, tmp_path / "plain", updates=1), log=lambda *a: None)
+    timed = train(rl_config(checkpoint, tmp_path / "timed", updates=1, critic_state="step"), log=lambda *a: None)
+    widths = [torch.load(run.parent / "train_state" / "state.pt", weights_only=False)["actor"]["value_mlp.0.weight"]
+              .shape[1] for run in (plain, timed)]
+    assert widths[1] == widths[0] + 1  # one more critic input
+    for a, b in zip(GEAModel.load(plain).backbone.state_dict().values(),
+                    GEAModel.load(timed).backbone.state_dict().values(), strict=True):
+        assert a.shape == b.shape  # the policy is the same network (the step changes its training, not its input)
+    with pytest.raises(ValueError, match="unknown --critic-state 'clock'; choose one of"):
+        train(rl_config(checkpoint, tmp_path / "bad", critic_state="clock"), log=lambda *a: None)
+
+
+def test_a_run_from_before_a_new_setting_resumes_with_that_setting_at_its_default(checkpoint, tmp_path):
+    out = tmp_path / "old"
+    train(rl_config(checkpoint, out, updates=1), log=lambda *a: None)
+    run = json.loads((out / "run.json").read_text())
+    del run["identity"]["critic_state"]  # as gea-rl wrote it before the setting existed
+    (out / "run.json").write_text(json.dumps(run))
+    messages: list[str] = []
+    train(rl_config(checkpoint, out, updates=2), log=messages.append)
+    assert any("resuming" in m and "after update 1" in m for m in messages)
+    run = json.loads((out / "run.json").read_text())
+    del run["identity"]["critic_state"]
+    (out / "run.json").write_text(json.dumps(run))
+    with pytest.raises(ValueError, match=r"other settings \(\['critic_state'\]\)"):
+        train(rl_config(checkpoint, out, updates=3, critic_state="step"), log=lambda *a: None)
 
 
 def test_env_pool_restores_an_episode_by_replay_and_refuses_one_it_cannot_reproduce():

@@ -39,6 +39,12 @@ with extra_imports("gea-rl"):  # torch, transformers, peft: the 'agent' extra
 
 STATE_DIR, STATE_FILE, LOG_FILE, MODEL_DIR = "train_state", "state.pt", "log.csv", "model"
 RECORD_FILE = "rl_run.json"  # in MODEL_DIR: the budget behind the checkpoint (gea_agent.mllm.agent.describe)
+# Privileged inputs the critic may read beside its features (the paper's "optional privileged state").
+# "step": the episode's step count / STEP_SCALE. A context-1 policy cannot see how long its episode has
+# run, yet in a time-limited task the return-to-go depends on it: on GEA-Base's sampled BabyAI episodes
+# E[G | step] alone explains 20-45% of the return-to-go's variance per level (docs/rl.md, session 16).
+CRITIC_STATES = {"none": 0, "step": 1}
+STEP_SCALE = 100.0
 
 
 @dataclass
@@ -70,6 +76,7 @@ class RLConfig:
     lora_target: str = LORA_TARGET
     value_hidden: int = 2048
     value_layers: int = 4
+    critic_state: str = "none"  # privileged critic input (CRITIC_STATES); the policy never reads it
     popart_beta: float = 0.01  # not from the paper
     sft_data: list[str] = field(default_factory=list)  # stage-1 datasets for the joint loss (empty: PPO only)
     sft_coef: float = 0.1
@@ -115,16 +122,26 @@ def sft_loss_on(actor: GEAActorCritic, batch: dict[str, torch.Tensor], seed: int
         return actor.model(batch)
 
 
+def critic_states(config: RLConfig, ep_length: np.ndarray) -> torch.Tensor | None:
+    """Each env's privileged critic input (None for "none"), from its episode's step count."""
+    if config.critic_state == "none":
+        return None
+    return torch.from_numpy(ep_length / STEP_SCALE).float()[:, None]
+
+
 def load_actor(config: RLConfig) -> GEAActorCritic:
     from gea_agent.checkpoints import resolve_checkpoint
     from gea_agent.mllm.model import GEAModel
 
+    if config.critic_state not in CRITIC_STATES:
+        raise ValueError(f"unknown --critic-state {config.critic_state!r}; choose one of {sorted(CRITIC_STATES)}")
     model = GEAModel.load(resolve_checkpoint("gea", config.init))
     torch.manual_seed(config.seed)  # LoRA's and the value MLP's initial weights
     return GEAActorCritic(model, num_tasks=len(config.env_ids), lora_r=config.lora_r, lora_alpha=config.lora_alpha,
                           lora_dropout=config.lora_dropout, lora_target=config.lora_target,
                           value_hidden=config.value_hidden, value_layers=config.value_layers,
-                          popart_beta=config.popart_beta, record_logits=False)
+                          state_dim=CRITIC_STATES[config.critic_state], popart_beta=config.popart_beta,
+                          record_logits=False)
 
 
 class Logger:
@@ -186,8 +203,12 @@ def claim_run_dir(config: Any) -> Path:
     run_file = out / "run.json"
     if run_file.is_file():
         previous = json.loads(run_file.read_text())["identity"]
-        if previous != config.identity():
-            changed = sorted(k for k in config.identity() if previous.get(k) != config.identity()[k])
+        # A setting added to the trainer after the run began is absent from its run.json: at its default it
+        # is what that run did, so the run resumes.
+        defaults = {f.name: f.default for f in fields(config)}
+        current = config.identity()
+        changed = sorted(k for k in current if previous.get(k, defaults.get(k)) != current[k])
+        if changed:
             raise ValueError(f"{out} holds a run with other settings ({changed}); use another --out")
     run_file.write_text(json.dumps({"identity": config.identity(), "config": asdict(config)}, indent=1))
     return out
@@ -267,7 +288,8 @@ def train(config: RLConfig, log: Any = print) -> Path:
             values, log_probs = torch.zeros(steps, num_envs), torch.zeros(steps, num_envs)
             finished: list[tuple[int, float, float]] = []  # (task, return, success)
             for t in range(steps):
-                step = actor.act(slots, [o["rgb"] for o in observations], prefix_cache=config.prefix_cache)
+                step = actor.act(slots, [o["rgb"] for o in observations], critic_states(config, ep_length),
+                                 prefix_cache=config.prefix_cache)
                 samples += step.samples
                 values[t], log_probs[t] = step.values, step.log_probs
                 ended = []
@@ -283,7 +305,7 @@ def train(config: RLConfig, log: Any = print) -> Path:
                         ended.append(slot)
                 for slot, obs in start_episodes(pool, actor, specs, env_tasks, seeds, ended).items():
                     observations[slot] = obs
-            last_values = actor.value(slots, [o["rgb"] for o in observations])
+            last_values = actor.value(slots, [o["rgb"] for o in observations], critic_states(config, ep_length))
             rollout_time = time.perf_counter() - started
 
             # -- advantages, then PopArt statistics (the outputs they rescale stay the same) --------------------

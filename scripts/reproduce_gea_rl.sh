@@ -1,0 +1,74 @@
+#!/usr/bin/env bash
+# Reproduces docs/rl.md "From the generalist at 8,192 samples an update (session 16)" (issue #17) on a
+# 2-core CPU: GEA-Base (gea:generalist) on four BabyAI levels, greedy and sampled (T=1); stage 2
+# (gea-rl, PPO + 0.1 SFT) on those levels' train split; the Success-SFT arm (GEA-Base's own sampled
+# successes, 300 a level, then SFT); every arm on the same 200 test episodes a level.
+# Every step resumes if interrupted (gea-rl from train_state/, gea-collect and gea-sft from their
+# directories, gea-leaderboard from its episodes.jsonl).
+#   bash scripts/reproduce_gea_rl.sh [base|online|snapshot N|success|evals|table|all]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BIN=.venv/bin
+STAGE=${1:-all}
+LEVELS=GoToLocalS8N7,GoToRedBlueBall,PickupDist,PickupLoc
+IDS="gea/BabyAI-GoToLocalS8N7-v0 gea/BabyAI-GoToRedBlueBall-v0 gea/BabyAI-PickupDist-v0 gea/BabyAI-PickupLoc-v0"
+RUN=runs/rl/s16-bigbatch
+UPDATES=${UPDATES:-30}
+LB=(--benchmarks babyai --tasks $LEVELS --episodes 200 --split test --workers 1 --batch-size 16 --video-episodes 0)
+# Not the paper's (its values are gea-rl's defaults): lr 4e-3 (the paper's 3e-4 moves this LoRA ~1e-4 KL an
+# update, docs/rl.md), value lr 1e-3 (a 256-wide MLP learning from scratch), no LoRA dropout (the rollout's
+# log-probs are then exactly the update's at its first step), LoRA r 16 on a 128-wide LM.
+RL=(--init generalist --env-ids $IDS --envs-per-task 16 --render-size 128 --lr 4e-3 --value-lr 1e-3 --lora-r 16
+    --lora-alpha 32 --lora-dropout 0 --value-hidden 256 --sft-data runs/data/babyai-train-128-5k
+    runs/data/metaworld-train-128-5)
+
+evaluate() {  # evaluate AGENT NAME LABEL: greedy and sampled at T=1, 200 test episodes a level each
+  $BIN/gea-leaderboard run --agent "$1" --label "$3, greedy" "${LB[@]}" --out "runs/lb/s16-$2-greedy"
+  $BIN/gea-leaderboard run --agent "$1,temperature=1.0" --label "$3, T=1" "${LB[@]}" --out "runs/lb/s16-$2-t1"
+}
+
+if [[ $STAGE == all || $STAGE == data ]]; then  # the joint SFT's stage-1 data (scripts/reproduce_gea_grounding.sh)
+  $BIN/gea-collect --benchmark babyai --split train --episodes 300 --render-size 128 --workers 1 --chunk-size 100 \
+    --out runs/data/babyai-train-128-5k --quiet
+  $BIN/gea-collect --benchmark metaworld --split train --episodes 5 --render-size 128 --workers 1 \
+    --out runs/data/metaworld-train-128-5 --quiet
+fi
+
+if [[ $STAGE == all || $STAGE == base ]]; then  # ~4 min each
+  evaluate gea:generalist base "GEA-Base (generalist)"
+fi
+
+if [[ $STAGE == all || $STAGE == online ]]; then  # ~4 min an update on one core beside another job
+  $BIN/gea-rl "${RL[@]}" --updates "$UPDATES" --out $RUN
+fi
+
+if [[ $STAGE == snapshot ]]; then  # the online arm as it stands after update N, while the run goes on
+  N=$2
+  SNAP=$RUN-u$N
+  saved=$($BIN/python -c "import torch; print(torch.load('$RUN/train_state/state.pt', weights_only=False)['update'])")
+  [[ $saved == "$N" ]] || { echo "$RUN/train_state holds update $saved, not $N" >&2; exit 1; }
+  rm -rf $SNAP && mkdir -p $SNAP && cp -r $RUN/run.json $RUN/log.csv $RUN/train_state $SNAP/
+  $BIN/gea-rl "${RL[@]}" --updates "$N" --out $SNAP  # resumes at N and only writes $SNAP/model
+  evaluate gea:$SNAP/model "rl-u$N" "GEA (PPO + 0.1 SFT), $N updates"
+fi
+
+if [[ $STAGE == all || $STAGE == success ]]; then
+  # GEA-Base samples (T=1) on the train split until 300 successes a level (failures kept, for IQL).
+  $BIN/gea-collect --benchmark babyai --tasks ${LEVELS//,/ } --episodes 300 --render-size 128 --chunk-size 100 \
+    --expert gea:generalist,temperature=1 --keep-failures --out runs/data/s16-base-t1-rl-levels
+  $BIN/gea-sft --init generalist --data runs/data/s16-base-t1-rl-levels --steps 1500 --batch-size 16 --lr 2e-4 \
+    --warmup-fraction 0.02 --log-every 250 --save-every 500 --val-every 100000 --out runs/gea/s16-success-sft
+fi
+
+if [[ $STAGE == all || $STAGE == evals ]]; then
+  evaluate gea:$RUN/model rl "GEA (PPO + 0.1 SFT), $UPDATES updates"
+  evaluate gea:runs/gea/s16-success-sft success-sft "Success SFT"
+fi
+
+if [[ $STAGE == all || $STAGE == table ]]; then
+  $BIN/gea-leaderboard compare runs/lb/s16-{base,rl,success-sft}-greedy runs/lb/s16-{base,rl,success-sft}-t1
+  for arm in rl success-sft; do
+    $BIN/gea-leaderboard paired runs/lb/s16-$arm-t1 runs/lb/s16-base-t1
+    $BIN/gea-leaderboard paired runs/lb/s16-$arm-greedy runs/lb/s16-base-greedy
+  done
+fi
