@@ -392,7 +392,7 @@ def train(config: RLConfig, log: Any = print) -> Path:
               "env_ids": config.env_ids, "split": config.split, "envs_per_task": config.envs_per_task,
               "updates": config.updates, "env_steps": config.updates * batch_size, "wall_s": round(wall_s, 1),
               "sft_data": config.sft_data, "sft_coef": config.sft_coef if config.sft_data else 0.0,
-              "lora_r": config.lora_r}
+              "lora_r": config.lora_r, "critic_state": config.critic_state}
     (out / MODEL_DIR / RECORD_FILE).write_text(json.dumps(record, indent=1))
     log(f"wrote {out / MODEL_DIR} (--agent gea:{out / MODEL_DIR})")
     return out / MODEL_DIR
