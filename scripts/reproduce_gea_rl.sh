@@ -2,10 +2,11 @@
 # Reproduces docs/rl.md "From the generalist at 8,192 samples an update (session 16)" (issue #17) on a
 # 2-core CPU: GEA-Base (gea:generalist) on four BabyAI levels, greedy and sampled (T=1); stage 2
 # (gea-rl, PPO + 0.1 SFT) on those levels' train split; the Success-SFT arm (GEA-Base's own sampled
-# successes, 300 a level, then SFT); every arm on the same 200 test episodes a level.
+# successes, 300 a level, then SFT); IQL on every attempt of that collection; every arm on the same 200
+# test episodes a level.
 # Every step resumes if interrupted (gea-rl from train_state/, gea-collect and gea-sft from their
 # directories, gea-leaderboard from its episodes.jsonl).
-#   bash scripts/reproduce_gea_rl.sh [base|online|snapshot N|success|evals|table|all]
+#   bash scripts/reproduce_gea_rl.sh [data|base|online|snapshot N|success|iql|evals|table|all]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=.venv/bin
@@ -60,14 +61,20 @@ if [[ $STAGE == all || $STAGE == success ]]; then
     --warmup-fraction 0.02 --log-every 250 --save-every 500 --val-every 100000 --out runs/gea/s16-success-sft
 fi
 
+if [[ $STAGE == all || $STAGE == iql ]]; then  # offline RL on the same attempts, successes and failures
+  $BIN/gea-iql --init generalist --data runs/data/s16-base-t1-rl-levels --out runs/rl/s16-iql --updates 2000 \
+    --batch-size 16 --lora-r 16 --lora-alpha 32 --lora-dropout 0 --value-hidden 256 --save-every 250 --log-every 100
+fi
+
 if [[ $STAGE == all || $STAGE == evals ]]; then
   evaluate gea:$RUN/model rl "GEA (PPO + 0.1 SFT), $UPDATES updates"
   evaluate gea:runs/gea/s16-success-sft success-sft "Success SFT"
+  evaluate gea:runs/rl/s16-iql/model iql "IQL"
 fi
 
 if [[ $STAGE == all || $STAGE == table ]]; then
-  $BIN/gea-leaderboard compare runs/lb/s16-{base,rl,success-sft}-greedy runs/lb/s16-{base,rl,success-sft}-t1
-  for arm in rl success-sft; do
+  $BIN/gea-leaderboard compare runs/lb/s16-{base,rl,success-sft,iql}-greedy runs/lb/s16-{base,rl,success-sft,iql}-t1
+  for arm in rl success-sft iql; do
     $BIN/gea-leaderboard paired runs/lb/s16-$arm-t1 runs/lb/s16-base-t1
     $BIN/gea-leaderboard paired runs/lb/s16-$arm-greedy runs/lb/s16-base-greedy
   done
