@@ -14,7 +14,7 @@ STAGE=${1:-all}
 LEVELS=GoToLocalS8N7,GoToRedBlueBall,PickupDist,PickupLoc
 IDS="gea/BabyAI-GoToLocalS8N7-v0 gea/BabyAI-GoToRedBlueBall-v0 gea/BabyAI-PickupDist-v0 gea/BabyAI-PickupLoc-v0"
 RUN=runs/rl/s16-bigbatch
-UPDATES=${UPDATES:-30}
+UPDATES=${UPDATES:-25}  # session 16 stopped there (docs/rl.md)
 LB=(--benchmarks babyai --tasks $LEVELS --episodes 200 --split test --workers 1 --batch-size 16 --video-episodes 0)
 # Not the paper's (its values are gea-rl's defaults): lr 4e-3 (the paper's 3e-4 moves this LoRA ~1e-4 KL an
 # update, docs/rl.md), value lr 1e-3 (a 256-wide MLP learning from scratch), no LoRA dropout (the rollout's
@@ -40,6 +40,9 @@ if [[ $STAGE == all || $STAGE == base ]]; then  # ~4 min each
 fi
 
 if [[ $STAGE == all || $STAGE == online ]]; then  # ~4 min an update on one core beside another job
+  # Session 16 stopped after update 25; its train_state is committed in training/, so a new checkout
+  # resumes it (UPDATES=25 only writes $RUN/model) instead of starting over.
+  [[ -d $RUN ]] || { mkdir -p runs/rl && cp -r training/gea-rl-s16-bigbatch $RUN; }
   $BIN/gea-rl "${RL[@]}" --updates "$UPDATES" --out $RUN
 fi
 

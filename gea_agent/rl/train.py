@@ -42,7 +42,7 @@ RECORD_FILE = "rl_run.json"  # in MODEL_DIR: the budget behind the checkpoint (g
 # Privileged inputs the critic may read beside its features (the paper's "optional privileged state").
 # "step": the episode's step count / STEP_SCALE. A context-1 policy cannot see how long its episode has
 # run, yet in a time-limited task the return-to-go depends on it: on GEA-Base's sampled BabyAI episodes
-# E[G | step] alone explains 20-45% of the return-to-go's variance per level (docs/rl.md, session 16).
+# E[G | step] alone explains 12-44% of the return-to-go's variance per level (docs/rl.md, session 16).
 CRITIC_STATES = {"none": 0, "step": 1}
 STEP_SCALE = 100.0
 
