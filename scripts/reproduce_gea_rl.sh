@@ -67,17 +67,23 @@ fi
 if [[ $STAGE == all || $STAGE == iql ]]; then  # offline RL on the same attempts, successes and failures
   $BIN/gea-iql --init generalist --data runs/data/s16-base-t1-rl-levels --out runs/rl/s16-iql --updates 2000 \
     --batch-size 16 --lora-r 16 --lora-alpha 32 --lora-dropout 0 --value-hidden 256 --save-every 250 --log-every 100
+  # beta 300: BabyAI's Q - V is ~0.002, so at IQL's beta 3 every AWR weight is ~1 (behaviour cloning)
+  $BIN/gea-iql --init generalist --data runs/data/s16-base-t1-rl-levels --out runs/rl/s16-iql-beta300 --updates 2000 \
+    --batch-size 16 --lora-r 16 --lora-alpha 32 --lora-dropout 0 --value-hidden 256 --save-every 250 --log-every 100 \
+    --beta 300
 fi
 
 if [[ $STAGE == all || $STAGE == evals ]]; then
   evaluate gea:$RUN/model rl "GEA (PPO + 0.1 SFT), $UPDATES updates"
   evaluate gea:runs/gea/s16-success-sft success-sft "Success SFT"
   evaluate gea:runs/rl/s16-iql/model iql "IQL"
+  evaluate gea:runs/rl/s16-iql-beta300/model iql-beta300 "IQL beta 300"
 fi
 
 if [[ $STAGE == all || $STAGE == table ]]; then
-  $BIN/gea-leaderboard compare runs/lb/s16-{base,rl,success-sft,iql}-greedy runs/lb/s16-{base,rl,success-sft,iql}-t1
-  for arm in rl success-sft iql; do
+  $BIN/gea-leaderboard compare runs/lb/s16-{base,rl,success-sft,iql,iql-beta300}-greedy \
+    runs/lb/s16-{base,rl,success-sft,iql,iql-beta300}-t1
+  for arm in rl success-sft iql iql-beta300; do
     $BIN/gea-leaderboard paired runs/lb/s16-$arm-t1 runs/lb/s16-base-t1
     $BIN/gea-leaderboard paired runs/lb/s16-$arm-greedy runs/lb/s16-base-greedy
   done
