@@ -237,6 +237,33 @@ def test_prefix_cached_rollout_equals_re_encoding_and_the_leaderboard_policy(che
 
 
 
+def test_the_update_encodes_each_prompt_once_with_the_numbers_and_gradients_of_re_encoding(checkpoint, babyai_spec):
+    # score() shares each distinct prompt's keys and values among the samples that start with it: the
+    # log-probs, entropies, critic features and LoRA gradients must be re-encoding's, with rows of two
+    # prompt lengths, windows of 1-3 frames and two episodes on one prompt.
+    actor = make_actor(checkpoint, record_logits=False)
+    perturb_lora(actor)
+    instructions = ["go to the red ball", "go to the red ball, please, the one behind the green door",
+                    "go to the red ball"]
+    for slot, text in enumerate(instructions):
+        actor.start(slot, babyai_spec, text, task=0, seed=slot)
+    samples = [s for k in range(4) for s in actor.act([0, 1, 2], frames(3, 30 + k)).samples]
+    assert {len(s.pixels) for s in samples} == {1, 2, 3} and len({s.prompt_length for s in samples}) == 2
+    actor.train()
+    lora = [p for p in actor.model.parameters() if p.requires_grad]
+    results = []
+    for share in (False, True):
+        actor.zero_grad()
+        scores = actor.score(samples, share_prompts=share)
+        (scores.log_probs.sum() + scores.entropies.sum() + scores.obs_hidden.pow(2).sum()).backward()
+        results.append((scores, [p.grad.clone() for p in lora]))
+    (plain, plain_grads), (shared, shared_grads) = results
+    for name in ("log_probs", "entropies", "frame_means", "obs_hidden", "action_hidden"):
+        assert torch.allclose(getattr(plain, name), getattr(shared, name), atol=1e-5), name
+    assert all(torch.allclose(x, y, atol=1e-5, rtol=1e-4) for x, y in zip(plain_grads, shared_grads, strict=True))
+    assert any(float(g.abs().max()) > 0 for g in shared_grads)
+
+
 @pytest.mark.parametrize("actions", ["babyai", "procgen"])
 def test_gea_rl_rollout_samples_as_the_re_encoding_one_with_folded_lora_and_no_forced_token_logits(
         checkpoint, babyai_spec, actions):

@@ -111,6 +111,9 @@ class Sample:
     constraint: TokenTrie | ContinuousConstraint
     task: int
     state: torch.Tensor | None = None  # privileged critic input
+    # How many of ``context_ids`` are the episode's prompt (embodiment + instruction), a prefix every step of
+    # the episode shares; 0 when unknown. The update encodes each distinct prompt once (GEAActorCritic.score).
+    prompt_length: int = 0
 
 
 @dataclass
@@ -433,13 +436,9 @@ class GEAActorCritic(nn.Module):
         """
         missing = {id(p): p for p in pixels if self._frame_cache.get(id(p), (None,))[0] is not p}
         if missing:
-            device, dtype = self.model.device, next(self.backbone.parameters()).dtype
-            self._frame_means = []
-            out = self.backbone.model.get_video_features(torch.stack(list(missing.values())).to(device, dtype),
-                                                         return_dict=True)
-            means = torch.cat(self._frame_means)
+            pooled, means = self._video_features(list(missing.values()))
             for k, (key, tensor) in enumerate(missing.items()):
-                self._frame_cache[key] = (tensor, out.pooler_output[k], means[k])
+                self._frame_cache[key] = (tensor, pooled[k], means[k])
         entries = [self._frame_cache[id(p)] for p in pixels]
         return torch.stack([e[1] for e in entries]), torch.stack([e[2] for e in entries])
 
@@ -694,7 +693,7 @@ class GEAActorCritic(nn.Module):
             entropies[row] /= log_num_actions(state.constraint)
             actions.append(self.to_action(state, ids))
             samples.append(Sample(contexts[row][0], contexts[row][1], tuple(ids), state.constraint, state.task,
-                                  None if states is None else states[row]))
+                                  None if states is None else states[row], len(state.prompt_ids)))
             if state.history.maxlen:
                 state.history.append((now, tuple(ids)))
         if prefix_cache:
@@ -727,20 +726,30 @@ class GEAActorCritic(nn.Module):
         values = self.popart(self.value_features(scores.frame_means, scores.obs_hidden, states), scores.tasks)
         return scores.log_probs, scores.entropies, values
 
-    def score(self, samples: Sequence[Sample]) -> Scores:
+    def score(self, samples: Sequence[Sample], share_prompts: bool = True) -> Scores:
         """One teacher-forced forward of each sample's ``context + action`` (with gradients): the
-        action's constrained log-prob and entropy, and the features a critic reads (:class:`Scores`)."""
-        sequences, pixels = [], []
-        for s in samples:
-            ids = s.context_ids + list(s.action_ids)
-            sequences.append(TokenSequence(ids, [IGNORE] * len(ids)))
-            pixels += s.pixels
-        batch = self.model.collate(sequences, pixels, pad_left=True)
+        action's constrained log-prob and entropy, and the features a critic reads (:class:`Scores`).
+
+        ``share_prompts`` (when every sample knows its ``prompt_length``): each distinct prompt of the
+        batch is encoded once and its keys and values are shared by the samples that start with it
+        (:meth:`_shared_prompt_forward`); the same numbers as re-encoding every row, for a fraction of
+        the LM's work (a BabyAI prompt is ~65 of a sample's ~88 tokens). With LoRA dropout on, a shared
+        prompt draws one dropout mask for all its samples instead of one each.
+        """
         device = self.model.device
-        inputs = {k: v.to(device) for k, v in batch.items() if k != "labels"}
-        out, means = self._forward(**inputs)
-        hidden = out.last_hidden_state
-        length = hidden.shape[1]
+        if share_prompts and all(s.prompt_length for s in samples):
+            hidden, means = self._shared_prompt_forward(samples)
+        else:
+            sequences, pixels = [], []
+            for s in samples:
+                ids = s.context_ids + list(s.action_ids)
+                sequences.append(TokenSequence(ids, [IGNORE] * len(ids)))
+                pixels += s.pixels
+            batch = self.model.collate(sequences, pixels, pad_left=True)
+            inputs = {k: v.to(device) for k, v in batch.items() if k != "labels"}
+            out, means = self._forward(**inputs)
+            hidden = out.last_hidden_state
+        length = hidden.shape[1]  # both layouts end every row at the last column: indices count from there
         rows, cols, allowed_rows, chosen = [], [], [], []
         vocab = self.backbone.lm_head.out_features
         for row, s in enumerate(samples):
@@ -764,6 +773,52 @@ class GEAActorCritic(nn.Module):
         counts = torch.tensor([len(s.pixels) for s in samples])
         tasks = torch.tensor([s.task for s in samples])
         return Scores(log_probs, entropy, means[counts.cumsum(0) - 1], obs_hidden, hidden[:, -1], tasks)
+
+    def _shared_prompt_forward(self, samples: Sequence[Sample]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Hidden states of every sample's window + action (right-aligned) and its frames' vision means.
+
+        The distinct prompts go through the LM once, left-padded, with gradients; each sample then reads
+        its prompt's keys and values (gathered, so the gradient of every sample reaches its prompt) in the
+        ``[pad | prompt | pad | window]`` layout of the rollout's prefix cache (:meth:`_encode`). The vision
+        side is frozen: its outputs are computed without gradients and handed to the LM as encoder outputs.
+        """
+        from transformers import DynamicCache
+        from transformers.modeling_outputs import BaseModelOutputWithPooling
+
+        device = self.model.device
+        prompt_rows: dict[tuple[int, ...], int] = {}
+        rows = [prompt_rows.setdefault(tuple(s.context_ids[:s.prompt_length]), len(prompt_rows)) for s in samples]
+        prompts = self.model.collate([TokenSequence(list(p), [IGNORE] * len(p)) for p in prompt_rows], [],
+                                     pad_left=True)
+        out = self.backbone.model(**{k: prompts[k].to(device) for k in ("input_ids", "attention_mask", "position_ids")},
+                                  use_cache=True)
+        index = torch.tensor(rows, device=device)
+        layers = [(layer.keys.index_select(0, index), layer.values.index_select(0, index))
+                  for layer in out.cache.layers]
+
+        windows = [s.context_ids[s.prompt_length:] + list(s.action_ids) for s in samples]
+        p_max, w_max = prompts["input_ids"].shape[1], max(map(len, windows))
+        prompt_mask = prompts["attention_mask"][rows]
+        window_lengths = torch.tensor([len(w) for w in windows])[:, None]
+        mask = torch.cat([prompt_mask, (torch.arange(w_max)[None] >= w_max - window_lengths).long()], 1)
+        ids = torch.tensor([[self.model.pad_id] * (w_max - len(w)) + w for w in windows], dtype=torch.long)
+        positions = (mask.cumsum(1) - 1).clamp(min=0)[:, p_max:]
+        mask_4d = torch.zeros(len(samples), 1, w_max, p_max + w_max, dtype=torch.bool)
+        mask_4d[:, 0] = mask.bool()[:, None] & torch.ones(w_max, p_max + w_max, dtype=torch.bool).tril(diagonal=p_max)
+        pooled, means = self._video_features([p for s in samples for p in s.pixels])
+        out = self.backbone.model(input_ids=ids.to(device), attention_mask=mask_4d.to(device),
+                                  position_ids=positions.to(device), mm_encoder_outputs={
+                                      "video": BaseModelOutputWithPooling(pooler_output=pooled)},
+                                  cache=DynamicCache(ddp_cache_data=layers), use_cache=True)
+        return out.last_hidden_state, means
+
+    @torch.no_grad()
+    def _video_features(self, pixels: Sequence[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Pooled visual tokens ``(N, tokens_per_frame, D)`` and vision means ``(N, Dv)`` of ``pixels`` (no cache)."""
+        device, dtype = self.model.device, next(self.backbone.parameters()).dtype
+        self._frame_means = []
+        out = self.backbone.model.get_video_features(torch.stack(list(pixels)).to(device, dtype), return_dict=True)
+        return out.pooler_output, torch.cat(self._frame_means)
 
     # -- persistence -----------------------------------------------------------------------------------
     def trainable_state(self) -> dict[str, torch.Tensor]:
