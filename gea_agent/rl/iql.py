@@ -196,6 +196,7 @@ def make_sample(actor: GEAActorCritic, data: OfflineData, episode: int, step: in
     prompts = model.prompts
     first = max(0, step - model.config.context + 1)
     ids = prompts.prompt_ids(ep.spec, ep.instruction)
+    prompt_length = len(ids)
     pixels = []
     for k in range(first, step + 1):
         if (episode, k) not in cache:
@@ -205,7 +206,7 @@ def make_sample(actor: GEAActorCritic, data: OfflineData, episode: int, step: in
         if k < step:
             ids = ids + prompts.action_ids(ep.spec, [ep.actions[k]])[0]
     action = tuple(prompts.action_ids(ep.spec, [ep.actions[step]])[0])
-    return Sample(ids, pixels, action, actor.constraint(ep.spec), ep.task)
+    return Sample(ids, pixels, action, actor.constraint(ep.spec), ep.task, prompt_length=prompt_length)
 
 
 def check_actions(actor: GEAActorCritic, data: OfflineData, init: str) -> None:
