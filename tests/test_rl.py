@@ -264,6 +264,26 @@ def test_the_update_encodes_each_prompt_once_with_the_numbers_and_gradients_of_r
     assert any(float(g.abs().max()) > 0 for g in shared_grads)
 
 
+def test_a_tempered_policy_acts_and_scores_at_its_temperature(checkpoint, babyai_spec):
+    # gea-rl --temperature: the rollout's log-probs and the update's scores are the same tempered policy's
+    # (ratio 1 before a step), in both acting modes, and not the temperature-1 policy's.
+    actors = {t: make_actor(checkpoint, record_logits=False, temperature=t) for t in (0.3, 1.0)}
+    for actor in actors.values():
+        torch.manual_seed(1)  # the same adapters in both: only the temperature differs
+        perturb_lora(actor)
+    cold = actors[0.3]
+    for slot in (0, 1):
+        cold.start(slot, babyai_spec, "go to the red ball", task=0, seed=5)
+    for k in range(3):
+        fast, plain = cold.act([0], frames(1, 40 + k)), cold.act([1], frames(1, 40 + k), prefix_cache=False)
+        assert fast.actions == plain.actions and torch.allclose(fast.log_probs, plain.log_probs, atol=1e-5)
+        scored = {t: actor.score(fast.samples).log_probs.detach() for t, actor in actors.items()}
+        assert torch.allclose(scored[0.3], fast.log_probs, atol=1e-5)
+        assert not torch.allclose(scored[1.0], fast.log_probs, atol=1e-3)
+    with pytest.raises(ValueError, match="temperature must be > 0"):
+        make_actor(checkpoint, temperature=0.0)
+
+
 @pytest.mark.parametrize("actions", ["babyai", "procgen"])
 def test_gea_rl_rollout_samples_as_the_re_encoding_one_with_folded_lora_and_no_forced_token_logits(
         checkpoint, babyai_spec, actions):

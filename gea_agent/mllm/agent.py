@@ -50,6 +50,8 @@ def describe(arg: str) -> str:
         duration = _duration(float(rl["wall_s"]))
         tasks = ", ".join(env_id.removeprefix("gea/").removesuffix("-v0") for env_id in rl["env_ids"])
         loss = f"PPO + {rl['sft_coef']:g} SFT" if rl.get("sft_coef") else "PPO"
+        if rl.get("temperature", 1.0) != 1.0:  # the policy it trained samples at that temperature
+            loss += f", sampled at T={rl['temperature']:g}"
         return (f"RL ({loss}) {rl['env_steps']:,} env steps, {rl['updates']:,} updates, {duration}, on {tasks} "
                 f"({rl['split']}); from {rl.get('init_training') or 'a checkpoint whose budget is not stated'}")
     if (root / "iql_run.json").is_file():

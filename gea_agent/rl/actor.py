@@ -9,9 +9,9 @@
   never acts; the policy's features are the actor's).
 * **Acting** (:meth:`GEAActorCritic.act`): the same constrained decoding as
   :class:`~gea_agent.mllm.policy.GEAPolicy` (the leaderboard's): per env a prefix trie of its text
-  actions ending in EOS, or exactly ``M`` action-token ids. Sampling at temperature 1 returns each
-  action's log-prob among the valid actions (the sum of the constrained token log-probs along its
-  path) and the summed token entropies.
+  actions ending in EOS, or exactly ``M`` action-token ids. Sampling (at the actor's temperature, 1 by
+  default) returns each action's log-prob among the valid actions (the sum of the constrained token
+  log-probs along its path) and the summed token entropies.
 * **Prefix cache**: the prompt (embodiment + instruction) is constant within an episode, so its KV
   cache is computed once per episode (and again after each PPO update, since LoRA changed the
   weights) and every step encodes only the rolling window of frames and actions after it.
@@ -202,8 +202,11 @@ class ActionTree:
 class GEAActorCritic(nn.Module):
     def __init__(self, model: GEAModel, num_tasks: int, lora_r: int = 128, lora_alpha: int = 32,
                  lora_dropout: float = 0.1, lora_target: str = LORA_TARGET, value_hidden: int = 2048,
-                 value_layers: int = 4, state_dim: int = 0, popart_beta: float = 0.01, record_logits: bool = True):
+                 value_layers: int = 4, state_dim: int = 0, popart_beta: float = 0.01, record_logits: bool = True,
+                 temperature: float = 1.0):
         super().__init__()
+        if not temperature > 0:
+            raise ValueError(f"the sampling temperature must be > 0, got {temperature}")
         if value_layers < 2:
             raise ValueError(f"the value MLP needs >= 2 layers (hidden + PopArt output), got {value_layers}")
         self.model = model
@@ -235,6 +238,9 @@ class GEAActorCritic(nn.Module):
         # Whether the prefix-cached decoders fill last_logits for every step (for checks). Off, the tree
         # decoder does not compute forced tokens' logits (gea-rl and the benchmark turn it off).
         self.record_logits = record_logits
+        # The policy is the constrained softmax of logits / temperature, token by token (GEAPolicy's sampling at
+        # that temperature): acting and scoring both use it, so the PPO ratio stays that policy's.
+        self.temperature = temperature
 
     def train(self, mode: bool = True) -> GEAActorCritic:
         """Train mode for what trains (LoRA dropout, the value MLP); the frozen GEA model stays in eval mode.
@@ -527,7 +533,7 @@ class GEAActorCritic(nn.Module):
         self.last_logits = []
         cache, hidden = out.cache, out.last_hidden_state[:, -1]
         for _ in range(MAX_ACTION_TOKENS):
-            logits = self.backbone.lm_head(hidden).float().cpu()
+            logits = self.backbone.lm_head(hidden).float().cpu() / self.temperature
             chosen = []
             step_logits = torch.full_like(logits, float("-inf"))
             for row, state in enumerate(slot_states):
@@ -581,7 +587,7 @@ class GEAActorCritic(nn.Module):
         """
         active = torch.tensor([not node.complete for node in nodes])
         valid = torch.stack([node.valid for node in nodes])  # an ended row has no valid id
-        step_logits = logits.masked_fill(~valid, float("-inf"))
+        step_logits = (logits / self.temperature).masked_fill(~valid, float("-inf"))
         log_p = torch.log_softmax(step_logits, dim=-1)  # NaN on ended rows (all -inf): never read
         p = log_p.exp()
         if greedy:
@@ -762,7 +768,7 @@ class GEAActorCritic(nn.Module):
                 allowed_rows.append(mask)
                 chosen.append(s.action_ids[k])
         rows_t = torch.tensor(rows, device=device)
-        logits = self.backbone.lm_head(hidden[rows_t, torch.tensor(cols, device=device)])
+        logits = self.backbone.lm_head(hidden[rows_t, torch.tensor(cols, device=device)]) / self.temperature
         token_logp, token_entropy = constrained_token_stats(logits, torch.stack(allowed_rows).to(device),
                                                             torch.tensor(chosen, device=device))
         log_probs = torch.zeros(len(samples), device=device).index_add(0, rows_t, token_logp)

@@ -77,6 +77,10 @@ class RLConfig:
     value_hidden: int = 2048
     value_layers: int = 4
     critic_state: str = "none"  # privileged critic input (CRITIC_STATES); the policy never reads it
+    # Sampling temperature of the policy PPO trains (not from the paper: 1). Below 1 the rollouts resemble
+    # greedy decoding, so a failure that only greedy decoding meets (a memoryless policy's loops) is met in
+    # training too; acting and scoring share it, so the ratio is that tempered policy's.
+    temperature: float = 1.0
     popart_beta: float = 0.01  # not from the paper
     sft_data: list[str] = field(default_factory=list)  # stage-1 datasets for the joint loss (empty: PPO only)
     sft_coef: float = 0.1
@@ -141,7 +145,7 @@ def load_actor(config: RLConfig) -> GEAActorCritic:
                           lora_dropout=config.lora_dropout, lora_target=config.lora_target,
                           value_hidden=config.value_hidden, value_layers=config.value_layers,
                           state_dim=CRITIC_STATES[config.critic_state], popart_beta=config.popart_beta,
-                          record_logits=False)
+                          record_logits=False, temperature=config.temperature)
 
 
 class Logger:
@@ -392,7 +396,7 @@ def train(config: RLConfig, log: Any = print) -> Path:
               "env_ids": config.env_ids, "split": config.split, "envs_per_task": config.envs_per_task,
               "updates": config.updates, "env_steps": config.updates * batch_size, "wall_s": round(wall_s, 1),
               "sft_data": config.sft_data, "sft_coef": config.sft_coef if config.sft_data else 0.0,
-              "lora_r": config.lora_r, "critic_state": config.critic_state}
+              "lora_r": config.lora_r, "critic_state": config.critic_state, "temperature": config.temperature}
     (out / MODEL_DIR / RECORD_FILE).write_text(json.dumps(record, indent=1))
     log(f"wrote {out / MODEL_DIR} (--agent gea:{out / MODEL_DIR})")
     return out / MODEL_DIR
