@@ -143,6 +143,16 @@ def test_init_refuses_data_it_cannot_encode_and_settings_the_checkpoint_fixes(da
     assert "no shipped gea checkpoint" in capsys.readouterr().err
 
 
+def test_init_context_fine_tunes_a_context_1_checkpoint_with_a_frame_history(data, tmp_path):
+    # gea:babyai has context 1; --init-context 3 trains and saves it with windows of up to 3 frames.
+    assert GEAModel.load(resolve_checkpoint("gea", "babyai")).config.context == 1
+    out = train(config(data, tmp_path / "run", init_context=3), log=lambda *a: None)
+    assert GEAModel.load(out).config.context == 3
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["config"]["context"] == 3
+    with pytest.raises(ValueError, match="--init-context must be >= 1"):
+        train(config(data, tmp_path / "bad", init_context=0), log=lambda *a: None)
+
+
 def test_init_without_an_action_tokenizer_can_be_given_one_for_a_continuous_domain(data, tmp_path):
     # A warm start: the BabyAI-only checkpoint learns a continuous domain beside BabyAI. Its learned
     # weights carry over unchanged; the codes get the ids after its text vocabulary, in new rows.

@@ -70,6 +70,9 @@ class SFTConfig:
     warmup_fraction: float = 0.1
     max_grad_norm: float = 1.0
     context: int = 3
+    # With --init: fine-tune at this context instead of the checkpoint's own (e.g. a context-1 model given a
+    # frame history); the architecture does not depend on it, only the prompts do. None keeps the checkpoint's.
+    init_context: int | None = None
     weights: str | None = None  # "paper" or "name=w,name=w"
     span_mode: str = "every_target"
     seed: int = 0
@@ -142,6 +145,10 @@ def with_init_settings(config: SFTConfig) -> SFTConfig:
     fixed = dict(action_tokenizer=tokenizer, backbone=size.name, context=model.context, text_vocab=None,
                  image_size=size.image_size, visual_tokens=model.visual_tokens, vision_stem=size.vision_stem,
                  frame_summary=size.frame_summary, patch_size=size.patch_size)
+    if config.init_context is not None:
+        if config.init_context < 1:
+            raise ValueError(f"--init-context must be >= 1, got {config.init_context}")
+        fixed["context"] = config.init_context
     defaults = SFTConfig(data=[], out="")
     for name in INIT_FIXED:
         given = getattr(config, name)
@@ -167,6 +174,8 @@ def check_extends(tokenizer_dir: str, checkpoint_tokenizer_dir: Path, init: str)
 def load_init(config: SFTConfig, sources: dict[str, Any]) -> GEAModel:
     """The ``--init`` model, after checking that it can encode every action of the data."""
     model = GEAModel.load(init_checkpoint(config))
+    if model.config.context != config.context:  # --init-context (with_init_settings put it in config.context)
+        model.config = replace(model.config, context=config.context)
     if config.action_tokenizer:  # with_init_settings lets one through for a checkpoint without one or one it extends
         from gea_agent.tokenizer import ActionTokenizer
 
@@ -466,6 +475,8 @@ def parse_args(argv: list[str] | None) -> SFTConfig:
     parser.add_argument("--action-tokenizer", help="residual-VQ tokenizer directory (needed for continuous actions)")
     parser.add_argument("--backbone", default=defaults.backbone,
                         help="config name (test, tiny, llava-ov-0.5b) or a local LLaVA-OneVision checkpoint dir")
+    parser.add_argument("--init-context", type=int, help="with --init: fine-tune at this context (frames in the "
+                        "model's window) instead of the checkpoint's own")
     for name in ("steps", "batch_size", "grad_accum", "context", "seed", "text_vocab", "save_every", "val_every",
                  "calibration_spans", "val_samples", "log_every", "image_size", "patch_size"):
         parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=getattr(defaults, name))
