@@ -6,7 +6,9 @@
 # test episodes a level.
 # Every step resumes if interrupted (gea-rl from train_state/, gea-collect and gea-sft from their
 # directories, gea-leaderboard from its episodes.jsonl).
-#   bash scripts/reproduce_gea_rl.sh [data|base|online|snapshot N|success|iql|evals|table|all]
+#   bash scripts/reproduce_gea_rl.sh [data|base|online|snapshot N|success|iql|evals|table|all|s17]
+# s17 (not in all): session 17's runs (docs/rl.md "Session 17"): the step critic, PPO at T=0.25 and the
+# context-3 base, each on the same test episodes; it needs the data and base stages.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=.venv/bin
@@ -87,4 +89,32 @@ if [[ $STAGE == all || $STAGE == table ]]; then
     $BIN/gea-leaderboard paired runs/lb/s16-$arm-t1 runs/lb/s16-base-t1
     $BIN/gea-leaderboard paired runs/lb/s16-$arm-greedy runs/lb/s16-base-greedy
   done
+fi
+
+if [[ $STAGE == s17 ]]; then  # ~65 s an update on one core; the two runs side by side, then the fine-tunes
+  S17=(--init generalist --env-ids $IDS --envs-per-task 16 --render-size 128 --lr 2e-3 --value-lr 1e-3 --ent-coef 1e-2
+       --critic-state step --lora-r 16 --lora-alpha 32 --lora-dropout 0 --value-hidden 256
+       --sft-data runs/data/babyai-train-128-5k runs/data/metaworld-train-128-5)
+  $BIN/gea-rl "${S17[@]}" --updates 60 --out runs/rl/s17-step-lr2e-3-ent1e-2
+  $BIN/gea-rl "${S17[@]}" --temperature 0.25 --updates 40 --out runs/rl/s17-t025-step-lr2e-3
+  for c in 3 1; do
+    $BIN/gea-sft --init generalist --init-context $c --data runs/data/babyai-train-128-5k \
+      runs/data/metaworld-train-128-5 --val-data runs/data/babyai-heldout-128 --weights babyai=2 --steps 2000 \
+      --batch-size 16 --lr 2e-4 --warmup-fraction 0.02 --log-every 250 --save-every 500 --val-every 1000 \
+      --out runs/gea/s17-ctx$c
+  done
+  A=runs/rl/s17-step-lr2e-3-ent1e-2/model
+  $BIN/gea-leaderboard run --agent gea:$A --label "step critic, greedy" "${LB[@]}" --out runs/lb/s17-rl-greedy
+  $BIN/gea-leaderboard run --agent gea:$A,temperature=1.0 --label "step critic, T=1" "${LB[@]}" --out runs/lb/s17-rl-t1
+  $BIN/gea-leaderboard run --agent gea:runs/rl/s17-t025-step-lr2e-3/model --label "T=0.25, greedy" "${LB[@]}" \
+    --out runs/lb/s17-t025-greedy
+  for c in 3 1; do
+    $BIN/gea-leaderboard run --agent gea:runs/gea/s17-ctx$c --label "context $c, greedy" "${LB[@]}" \
+      --out runs/lb/s17-ctx$c-greedy
+  done
+  for run in s17-rl-greedy s17-t025-greedy s17-ctx3-greedy s17-ctx1-greedy; do
+    $BIN/gea-leaderboard paired runs/lb/$run runs/lb/s16-base-greedy
+  done
+  $BIN/gea-leaderboard paired runs/lb/s17-rl-t1 runs/lb/s16-base-t1
+  $BIN/gea-leaderboard paired runs/lb/s17-ctx3-greedy runs/lb/s17-ctx1-greedy
 fi
