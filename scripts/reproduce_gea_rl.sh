@@ -117,13 +117,15 @@ if [[ $STAGE == s17 ]]; then  # ~65 s an update on one core; the two runs side b
   done
   $BIN/gea-leaderboard paired runs/lb/s17-rl-t1 runs/lb/s16-base-t1
   $BIN/gea-leaderboard paired runs/lb/s17-ctx3-greedy runs/lb/s17-ctx1-greedy
-  # Meta-World, held out of RL: the 24 tasks x first 2 test episodes that runs/lb/generalist-s11-mw holds for
-  # GEA-Base (scripts/reproduce_gea_grounding.sh), paired on them
+  # Meta-World, held out of RL, on 24 tasks x the first 2 test episodes (docs/rl.md paired these against
+  # runs/lb/generalist-s11-mw: the same episodes of a session-11 run of the same weights; here GEA-Base reruns them)
   MW=assembly,basketball,button-press-topdown,button-press-topdown-wall,button-press,button-press-wall
   MW=$MW,coffee-button,coffee-pull,coffee-push,dial-turn,disassemble,door-close,door-open,drawer-close,drawer-open
   MW=$MW,faucet-open,faucet-close,hammer,handle-press-side,handle-press,handle-pull-side,handle-pull,lever-pull
   MW=$MW,peg-insert-side
   $BIN/gea-leaderboard run --agent gea:$A --benchmarks metaworld --tasks $MW --episodes 2 --split test --workers 1 \
     --batch-size 16 --video-episodes 0 --out runs/lb/s17-rl-mw
-  $BIN/gea-leaderboard paired runs/lb/s17-rl-mw runs/lb/generalist-s11-mw
+  $BIN/gea-leaderboard run --agent gea:generalist --benchmarks metaworld --tasks $MW --episodes 2 --split test \
+    --workers 1 --batch-size 16 --video-episodes 0 --out runs/lb/s17-base-mw
+  $BIN/gea-leaderboard paired runs/lb/s17-rl-mw runs/lb/s17-base-mw
 fi
