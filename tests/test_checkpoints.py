@@ -42,3 +42,16 @@ def test_make_agent_reports_an_unknown_checkpoint_name(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(UnknownAgentError, match="shipped sb3 checkpoints: .*sb3:dmc-cartpole-swingup-sac-state"):
         make_agent("sb3:nope,sample")
+
+
+def test_init_provenance_names_a_shipped_checkpoint_by_its_agent_name_and_others_by_path(tmp_path):
+    # A record written on one machine must not carry that machine's path to the package.
+    import shutil
+
+    from gea_agent.checkpoints import init_provenance, resolve_checkpoint
+
+    assert init_provenance("generalist")["init"] == "gea:generalist"
+    assert init_provenance(str(resolve_checkpoint("gea", "babyai")))["init"] == "gea:babyai"
+    copy = tmp_path / "mine"
+    shutil.copytree(resolve_checkpoint("gea", "babyai"), copy)
+    assert init_provenance(str(copy))["init"] == str(copy)

@@ -74,7 +74,7 @@ def test_init_fine_tunes_the_checkpoint_keeping_its_tokenizers_and_architecture(
     assert run["identity"]["init"] == "babyai" and run["identity"]["context"] == 1  # the checkpoint's, not 3
     assert run["identity"]["backbone"] == "tiny" and run["identity"]["frame_summary"] == "cnn"
     info = tuned.config.info
-    assert info["init"] == str(base_dir) and info["init_training"].startswith("SFT 24,000 updates x 16 spans")
+    assert info["init"] == "gea:babyai" and info["init_training"].startswith("SFT 24,000 updates x 16 spans")
 
 
 def test_batch_visual_token_statistics_are_recalibrated_on_the_fine_tuning_data(fine_tuned, data):

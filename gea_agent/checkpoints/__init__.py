@@ -50,12 +50,17 @@ def resolve_checkpoint(scheme: str, arg: str) -> Path:
 
 
 def init_provenance(arg: str) -> dict[str, str | None]:
-    """Where a fine-tune (gea-rl, gea-iql, gea-sft --init) started: the GEA checkpoint's resolved path
-    and its training budget in words, read now (the path may not resolve where the record is read)."""
+    """Where a fine-tune (gea-rl, gea-iql, gea-sft --init) started and its training budget in words, read now.
+
+    A shipped checkpoint is recorded by its agent name (``gea:generalist``), which resolves on any
+    install, not by this machine's path to the package; any other checkpoint by its path.
+    """
     from gea_api.agents import describe_agent
 
     budget = describe_agent(f"gea:{arg}")
-    return {"init": str(resolve_checkpoint("gea", arg)),
+    path = resolve_checkpoint("gea", arg).resolve()
+    shipped = {directory.resolve(): name for name, directory in shipped_checkpoints("gea").items()}
+    return {"init": shipped.get(path, str(resolve_checkpoint("gea", arg))),
             "init_training": None if budget.startswith("not stated") else budget}
 
 
