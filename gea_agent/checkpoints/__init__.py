@@ -58,9 +58,9 @@ def init_provenance(arg: str) -> dict[str, str | None]:
     from gea_api.agents import describe_agent
 
     budget = describe_agent(f"gea:{arg}")
-    path = resolve_checkpoint("gea", arg).resolve()
+    path = resolve_checkpoint("gea", arg)
     shipped = {directory.resolve(): name for name, directory in shipped_checkpoints("gea").items()}
-    return {"init": shipped.get(path, str(resolve_checkpoint("gea", arg))),
+    return {"init": shipped.get(path.resolve(), str(path)),
             "init_training": None if budget.startswith("not stated") else budget}
 
 

@@ -199,6 +199,16 @@ class ActionTree:
                    {(): 0, **{prefix: k + 1 for k, prefix in enumerate(prefixes)}})
 
 
+def window_attention(keep: torch.Tensor, p_max: int) -> torch.Tensor:
+    """``(rows, w, p_max + w)`` bool: which columns of ``[pad | prompt | pad | window]`` each window position reads.
+
+    ``keep`` is the 2-D mask over all ``p_max + w`` columns (zero on pads): a window position reads the
+    real columns up to and including itself, the 4-D mask transformers would build from the 2-D one.
+    """
+    w = keep.shape[1] - p_max
+    return keep[:, None] & torch.ones(w, p_max + w, dtype=torch.bool).tril(diagonal=p_max)
+
+
 class GEAActorCritic(nn.Module):
     def __init__(self, model: GEAModel, num_tasks: int, lora_r: int = 128, lora_alpha: int = 32,
                  lora_dropout: float = 0.1, lora_target: str = LORA_TARGET, value_hidden: int = 2048,
@@ -506,8 +516,7 @@ class GEAActorCritic(nn.Module):
         tree_len = max((len(t.prefixes) for t in trees), default=0) if trees is not None else 0
         keep = mask.bool()
         mask_4d = torch.zeros(rows, 1, w_max + tree_len, p_max + w_max + tree_len, dtype=torch.bool)
-        mask_4d[:, 0, :w_max, :p_max + w_max] = keep[:, None] & torch.ones(w_max, p_max + w_max,
-                                                                           dtype=torch.bool).tril(diagonal=p_max)
+        mask_4d[:, 0, :w_max, :p_max + w_max] = window_attention(keep, p_max)
         all_ids, all_positions = ids, positions
         if tree_len:
             tree_ids, depths, ancestry = self._stack_trees(trees, tree_len)
@@ -809,8 +818,7 @@ class GEAActorCritic(nn.Module):
         mask = torch.cat([prompt_mask, (torch.arange(w_max)[None] >= w_max - window_lengths).long()], 1)
         ids = torch.tensor([[self.model.pad_id] * (w_max - len(w)) + w for w in windows], dtype=torch.long)
         positions = (mask.cumsum(1) - 1).clamp(min=0)[:, p_max:]
-        mask_4d = torch.zeros(len(samples), 1, w_max, p_max + w_max, dtype=torch.bool)
-        mask_4d[:, 0] = mask.bool()[:, None] & torch.ones(w_max, p_max + w_max, dtype=torch.bool).tril(diagonal=p_max)
+        mask_4d = window_attention(mask.bool(), p_max)[:, None]
         pooled, means = self._video_features([p for s in samples for p in s.pixels])
         out = self.backbone.model(input_ids=ids.to(device), attention_mask=mask_4d.to(device),
                                   position_ids=positions.to(device), mm_encoder_outputs={
