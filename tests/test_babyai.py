@@ -284,3 +284,39 @@ def test_bot_solves_every_level(make_env, run_expert, task):
     rate = sum(run_expert(env, seed=s)["success"] for s in range(episodes)) / episodes
     print(f"BabyAI {task}: expert success {rate:.2f} over {episodes} test episodes")
     assert rate >= KNOWN_BOT_FAILURES.get(task, 0.95), f"{task}: bot success {rate:.2f}"
+
+
+# -- privileged state (a critic's input, never an agent's) ------------------------------------
+@pytest.mark.parametrize("task", ["GoToLocalS8N7", "GoToRedBlueBall", "PickupDist", "PickupLoc", "OpenDoorColor"])
+def test_privileged_actions_to_go_is_the_bots_episode_length(make_env, task):
+    # The bot takes shortest paths in these one-room levels (OpenDoorColor: walls to the doors), so the
+    # search's count at reset is a lower bound of its episode length and equal to it on most seeds.
+    env = make_env(f"gea/BabyAI-{task}-v0")
+    expert, level = gea_envs.make_expert(env), env.unwrapped.level
+    equal = 0
+    for seed in range(12):
+        obs, _ = env.reset(seed=seed)
+        state = gea_envs.privileged_state(env)
+        assert state.dtype == np.float32 and state.shape == (4,) and state[1] == 0.0 and state[2] == 1.0
+        predicted, steps, done = round(float(state[0]) * level.max_steps), 0, False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(expert.act(obs))
+            steps, done = steps + 1, terminated or truncated
+            if not done:
+                assert gea_envs.privileged_state(env)[1] == pytest.approx(steps / level.max_steps)
+        assert info["success"] and predicted <= steps
+        equal += predicted == steps
+    assert equal >= 8, equal
+
+
+def test_privileged_actions_to_go_falls_by_one_per_step_on_a_shortest_path(make_env):
+    env = make_env("gea/BabyAI-GoToLocalS8N7-v0")
+    expert, level = gea_envs.make_expert(env), env.unwrapped.level
+    obs, _ = env.reset(seed=0)
+    to_go = [round(float(gea_envs.privileged_state(env)[0]) * level.max_steps)]
+    for _ in range(to_go[0] - 1):
+        obs, *_ = env.step(expert.act(obs))
+        to_go.append(round(float(gea_envs.privileged_state(env)[0]) * level.max_steps))
+    assert to_go == list(range(to_go[0], 0, -1))
+    env.step("turn left")  # off the path: one more action to go (turning back), not fewer
+    assert round(float(gea_envs.privileged_state(env)[0]) * level.max_steps) == 2

@@ -281,8 +281,8 @@ def test_gea_collect_records_pixel_episodes_labelled_by_the_state_expert(sac_sta
 
 
 def test_domains_without_a_state_say_so():
-    env = gym.make("gea/BabyAI-GoToRedBall-v0")
-    with pytest.raises(gea_envs.ExpertUnavailableError, match="babyai exposes no privileged state"):
+    env = gym.make("gea/Procgen-bigfish-v0")
+    with pytest.raises(gea_envs.ExpertUnavailableError, match="procgen exposes no privileged state"):
         gea_envs.privileged_state(env)
     env.close()
 

@@ -405,7 +405,7 @@ def test_describe_reports_offline_arms_on_top_of_the_base_budget(tmp_path):
     assert describe(str(fine_tune)) == f"SFT fine-tune 2,000 updates x 16 spans on runs/data/successes; from {base}"
 
 
-@pytest.mark.parametrize("critic_state", ["none", "step"])
+@pytest.mark.parametrize("critic_state", ["none", "step", "privileged"])
 def test_an_interrupted_run_resumes_to_bit_identical_weights(checkpoint, tmp_path, critic_state):
     # Joint SFT off and LoRA dropout on: the dropout masks draw from the saved torch RNG. With the
     # critic reading the episode step, the steps of the episodes under way resume too.
@@ -454,6 +454,39 @@ def test_the_critic_reads_the_episode_step_when_asked_and_the_policy_does_not(ch
         assert a.shape == b.shape  # the policy is the same network (the step changes its training, not its input)
     with pytest.raises(ValueError, match="unknown --critic-state 'clock'; choose one of"):
         train(rl_config(checkpoint, tmp_path / "bad", critic_state="clock"), log=lambda *a: None)
+
+
+def test_the_critic_can_read_the_envs_privileged_state_beside_the_step(checkpoint, tmp_path):
+    states = [np.array([0.25, 0.5, 1.0, 0.0], np.float32), np.array([0.75], np.float32)]  # widths 4 and 1
+    inputs = critic_states(rl_config(checkpoint, tmp_path, critic_state="privileged"), np.array([10, 20]), states, 4)
+    assert torch.equal(inputs, torch.tensor([[0.1, 0.25, 0.5, 1.0, 0.0], [0.2, 0.75, 0.0, 0.0, 0.0]]))
+    with pytest.raises(ValueError, match="needs each env's privileged state"):
+        critic_states(rl_config(checkpoint, tmp_path, critic_state="privileged"), np.array([10, 20]), None, 4)
+    plain = train(rl_config(checkpoint, tmp_path / "plain", updates=1), log=lambda *a: None)
+    told = train(rl_config(checkpoint, tmp_path / "told", updates=1, critic_state="privileged"), log=lambda *a: None)
+    widths = [torch.load(run.parent / "train_state" / "state.pt", weights_only=False)["actor"]["value_mlp.0.weight"]
+              .shape[1] for run in (plain, told)]
+    assert widths[1] == widths[0] + 1 + 4  # the step and BabyAI's four privileged values
+    with pytest.raises(ValueError, match="Procgen-bigfish-v0 has no privileged state .* use --critic-state step"):
+        train(rl_config(checkpoint, tmp_path / "procgen", env_ids=["gea/Procgen-bigfish-v0"],
+                        critic_state="privileged"), log=lambda *a: None)
+
+
+def test_worker_envs_report_the_in_process_envs_privileged_states():
+    from gea_agent.rl.envs import EnvPool, ProcessEnvPool
+
+    ids = [f"gea/BabyAI-{LEVEL}-v0", "gea/BabyAI-PickupDist-v0", "gea/BabyAI-GoToLocalS8N7-v0"]
+    local, workers = EnvPool(ids, "train", 32), ProcessEnvPool(ids, "train", 32, workers=2)
+    try:
+        for pool in (local, workers):
+            pool.reset({0: 3, 1: 4, 2: 5})
+            pool.step(["turn left", "move forward", "turn right"])
+        a, b = local.privileged_states(), workers.privileged_states()
+        assert len(a) == 3 and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+        assert all(x[1] > 0 for x in a)  # one step taken
+    finally:
+        local.close()
+        workers.close()
 
 
 def test_a_run_from_before_a_new_setting_resumes_with_that_setting_at_its_default(checkpoint, tmp_path):

@@ -84,6 +84,12 @@ class _Envs:
         record.actions.append(action)
         return obs, float(reward), bool(terminated), bool(truncated), info
 
+    def privileged_states(self) -> list[np.ndarray]:
+        """Each env's :func:`gea_envs.privileged_state` now (for a critic's input; agents never read it)."""
+        import gea_envs
+
+        return [np.asarray(gea_envs.privileged_state(env), dtype=np.float32) for env in self.envs]
+
     def restore(self, index: int, record: EpisodeRecord, expected: dict[str, Any]) -> None:
         """Reset with the record's seed, replay its actions, and check the observation is the saved one."""
         obs = self.reset(index, record.seed)
@@ -127,6 +133,9 @@ class EnvPool:
     def records(self) -> list[dict[str, Any]]:
         return [_record_dict(r, slot) for slot, r in enumerate(self._envs.records)]
 
+    def privileged_states(self) -> list[np.ndarray]:
+        return self._envs.privileged_states()
+
     def restore(self, records: Sequence[dict[str, Any]], observations: Sequence[dict[str, Any]]) -> None:
         _check_lengths(records, observations, len(self))
         for slot, (record, obs) in enumerate(zip(records, observations, strict=True)):
@@ -162,6 +171,8 @@ def _handle(held: dict[str, _Envs], command: str, payload: Any, build: tuple[lis
         return [envs.step(index, action) for index, action in enumerate(payload)]
     if command == "records":
         return [_record_dict(r, index) for index, r in enumerate(envs.records)]
+    if command == "privileged":
+        return envs.privileged_states()
     if command == "restore":
         for index, (record, obs) in enumerate(zip(*payload, strict=True)):
             envs.restore(index, EpisodeRecord.from_dict(record), obs)
@@ -245,6 +256,9 @@ class ProcessEnvPool:
 
     def records(self) -> list[dict[str, Any]]:
         return self._gather(self._send_all("records", [None] * self.workers))
+
+    def privileged_states(self) -> list[np.ndarray]:
+        return self._gather(self._send_all("privileged", [None] * self.workers))
 
     def restore(self, records: Sequence[dict[str, Any]], observations: Sequence[dict[str, Any]]) -> None:
         _check_lengths(records, observations, self.count)

@@ -43,7 +43,10 @@ RECORD_FILE = "rl_run.json"  # in MODEL_DIR: the budget behind the checkpoint (g
 # "step": the episode's step count / STEP_SCALE. A context-1 policy cannot see how long its episode has
 # run, yet in a time-limited task the return-to-go depends on it: on GEA-Base's sampled BabyAI episodes
 # E[G | step] alone explains 12-44% of the return-to-go's variance per level (docs/rl.md, session 16).
-CRITIC_STATES = {"none": 0, "step": 1}
+# "privileged": the step input and, beside it, each env's gea_envs.privileged_state (zero-padded to the
+# widest task's): in BabyAI the shortest path's length to the subgoal, which a critic of frame features has
+# to infer; its temporal differences then credit each step's progress (docs/rl.md, session 18).
+CRITIC_STATES = {"none": 0, "step": 1, "privileged": None}
 STEP_SCALE = 100.0
 
 
@@ -126,25 +129,66 @@ def sft_loss_on(actor: GEAActorCritic, batch: dict[str, torch.Tensor], seed: int
         return actor.model(batch)
 
 
-def critic_states(config: RLConfig, ep_length: np.ndarray) -> torch.Tensor | None:
-    """Each env's privileged critic input (None for "none"), from its episode's step count."""
+def critic_states(config: RLConfig, ep_length: np.ndarray, privileged: list[np.ndarray] | None = None,
+                  width: int = 0) -> torch.Tensor | None:
+    """Each env's privileged critic input (None for "none"): its episode's step count, and for
+    "privileged" its env's privileged state (``privileged``, one per env) zero-padded to ``width``."""
     if config.critic_state == "none":
         return None
-    return torch.from_numpy(ep_length / STEP_SCALE).float()[:, None]
+    steps = torch.from_numpy(ep_length / STEP_SCALE).float()[:, None]
+    if config.critic_state != "privileged":
+        return steps
+    if privileged is None or len(privileged) != len(ep_length):
+        raise ValueError("--critic-state privileged needs each env's privileged state")
+    padded = torch.zeros(len(privileged), width)
+    for slot, state in enumerate(privileged):
+        padded[slot, :len(state)] = torch.from_numpy(state)
+    return torch.cat([steps, padded], dim=1)
 
 
-def load_actor(config: RLConfig) -> GEAActorCritic:
+def privileged_width(config: RLConfig) -> int:
+    """The widest privileged state among ``config.env_ids`` (one throwaway env each); 0 unless asked for.
+
+    Fails before training, naming the fix, when an env exposes none.
+    """
+    if config.critic_state != "privileged":
+        return 0
+    import gea_envs
+    from gea_agent.rl.envs import make_env
+
+    widths = []
+    for env_id in dict.fromkeys(config.env_ids):
+        env = make_env(env_id, config.split, config.render_size)
+        try:
+            env.reset(seed=0)
+            widths.append(len(gea_envs.privileged_state(env)))
+        except gea_envs.ExpertUnavailableError as err:
+            raise ValueError(f"--critic-state privileged: {env_id} has no privileged state ({err}); "
+                             "use --critic-state step for it") from err
+        finally:
+            env.close()
+    return max(widths)
+
+
+def critic_state_dim(config: RLConfig, width: int = 0) -> int:
+    if config.critic_state not in CRITIC_STATES:
+        raise ValueError(f"unknown --critic-state {config.critic_state!r}; choose one of {sorted(CRITIC_STATES)}")
+    fixed = CRITIC_STATES[config.critic_state]
+    return 1 + width if fixed is None else fixed
+
+
+def load_actor(config: RLConfig, privileged: int = 0) -> GEAActorCritic:
+    """The actor-critic of ``config``; ``privileged``: the width of the envs' privileged states."""
     from gea_agent.checkpoints import resolve_checkpoint
     from gea_agent.mllm.model import GEAModel
 
-    if config.critic_state not in CRITIC_STATES:
-        raise ValueError(f"unknown --critic-state {config.critic_state!r}; choose one of {sorted(CRITIC_STATES)}")
+    state_dim = critic_state_dim(config, privileged)
     model = GEAModel.load(resolve_checkpoint("gea", config.init))
     torch.manual_seed(config.seed)  # LoRA's and the value MLP's initial weights
     return GEAActorCritic(model, num_tasks=len(config.env_ids), lora_r=config.lora_r, lora_alpha=config.lora_alpha,
                           lora_dropout=config.lora_dropout, lora_target=config.lora_target,
                           value_hidden=config.value_hidden, value_layers=config.value_layers,
-                          state_dim=CRITIC_STATES[config.critic_state], popart_beta=config.popart_beta,
+                          state_dim=state_dim, popart_beta=config.popart_beta,
                           record_logits=False, temperature=config.temperature)
 
 
@@ -223,7 +267,8 @@ def train(config: RLConfig, log: Any = print) -> Path:
     out = claim_run_dir(config)
 
     # -- model, optimiser, envs --------------------------------------------------------------------------
-    actor = load_actor(config)
+    width = privileged_width(config)
+    actor = load_actor(config, width)
     lora = [p for n, p in actor.model.named_parameters() if p.requires_grad]
     critic = [*actor.value_mlp.parameters(), *actor.popart.parameters()]
     optimizer = torch.optim.AdamW([{"params": lora, "lr": config.lr}, {"params": critic, "lr": config.value_lr}],
@@ -282,6 +327,10 @@ def train(config: RLConfig, log: Any = print) -> Path:
     slots = list(range(num_envs))
     tasks_t = torch.tensor(env_tasks)
 
+    def critic_inputs(lengths: np.ndarray) -> torch.Tensor | None:
+        privileged = pool.privileged_states() if config.critic_state == "privileged" else None
+        return critic_states(config, lengths, privileged, width)
+
     try:
         for update in range(start_update + 1, config.updates + 1):
             started = time.perf_counter()
@@ -292,7 +341,7 @@ def train(config: RLConfig, log: Any = print) -> Path:
             values, log_probs = torch.zeros(steps, num_envs), torch.zeros(steps, num_envs)
             finished: list[tuple[int, float, float]] = []  # (task, return, success)
             for t in range(steps):
-                step = actor.act(slots, [o["rgb"] for o in observations], critic_states(config, ep_length),
+                step = actor.act(slots, [o["rgb"] for o in observations], critic_inputs(ep_length),
                                  prefix_cache=config.prefix_cache)
                 samples += step.samples
                 values[t], log_probs[t] = step.values, step.log_probs
@@ -309,7 +358,7 @@ def train(config: RLConfig, log: Any = print) -> Path:
                         ended.append(slot)
                 for slot, obs in start_episodes(pool, actor, specs, env_tasks, seeds, ended).items():
                     observations[slot] = obs
-            last_values = actor.value(slots, [o["rgb"] for o in observations], critic_states(config, ep_length))
+            last_values = actor.value(slots, [o["rgb"] for o in observations], critic_inputs(ep_length))
             rollout_time = time.perf_counter() - started
 
             # -- advantages, then PopArt statistics (the outputs they rescale stay the same) --------------------

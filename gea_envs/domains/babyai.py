@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+from collections import deque
 from typing import Any, Unpack
 
 import numpy as np
@@ -81,8 +82,82 @@ class BabyAIEnv(GEAEnv):
     def make_expert(self) -> BabyAIBotExpert:
         return BabyAIBotExpert(self)
 
+    def privileged_state(self) -> np.ndarray:
+        """``[actions to go / max_steps, step / max_steps, target found, carrying]`` from the full grid.
+
+        "Actions to go" is the length of the shortest turn/forward path to a pose that faces the current
+        subgoal's object (+1 for the pick up, toggle or drop that completes it; closed doors count as
+        open, keys are ignored): what a time-limited episode's return-to-go mostly depends on, for a
+        critic (``gea-rl --critic-state privileged``). Agents never see it.
+        """
+        level = self.level
+        goal = _subgoal(level.instrs, level)
+        distance = _actions_to_face(level, goal[0]) if goal is not None else None
+        found = distance is not None
+        to_go = (distance + goal[1]) if found else level.max_steps
+        return np.array([min(to_go, level.max_steps) / level.max_steps, level.step_count / level.max_steps,
+                         float(found), float(level.carrying is not None)], dtype=np.float32)
+
     def close(self) -> None:
         self.level.close()
+
+
+def _positions(desc: Any) -> list[tuple[int, int]]:
+    return [tuple(obj.cur_pos) for obj in desc.obj_set if obj.cur_pos is not None and obj.cur_pos[0] >= 0]
+
+
+def _subgoal(instr: Any, level: Any) -> tuple[list[tuple[int, int]], int] | None:
+    """(cells to face, actions after facing one) of the first unfinished clause of ``instr``; None if unknown."""
+    name = type(instr).__name__
+    if name in ("BeforeInstr", "AndInstr"):
+        return _subgoal(instr.instr_a if instr.a_done != "success" else instr.instr_b, level)
+    if name == "AfterInstr":  # "do a after you do b": b first
+        return _subgoal(instr.instr_b if instr.b_done != "success" else instr.instr_a, level)
+    if name == "GoToInstr":
+        return _positions(instr.desc), 0
+    if name == "OpenInstr":
+        return _positions(instr.desc), 1
+    if name == "PickupInstr":
+        return _positions(instr.desc), 1
+    if name == "PutNextInstr":
+        moving = instr.desc_move.obj_set
+        if not any(level.carrying is obj for obj in moving):
+            return _positions(instr.desc_move), 1
+        free = [(x + dx, y + dy) for x, y in _positions(instr.desc_fixed)
+                for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)) if level.grid.get(x + dx, y + dy) is None]
+        return free, 1
+    return None
+
+
+def _actions_to_face(level: Any, targets: list[tuple[int, int]]) -> int | None:
+    """Breadth-first search over (x, y, direction): fewest turns and steps until the agent faces a target."""
+    from minigrid.core.constants import DIR_TO_VEC
+
+    if not targets:
+        return None
+    wanted = set(targets)
+    width, height = level.grid.width, level.grid.height
+
+    def free(x: int, y: int) -> bool:
+        cell = level.grid.get(x, y)
+        return cell is None or cell.can_overlap() or (cell.type == "door" and not cell.is_locked)
+
+    start = (int(level.agent_pos[0]), int(level.agent_pos[1]), int(level.agent_dir))
+    seen, queue = {start}, deque([(start, 0)])
+    while queue:
+        (x, y, d), cost = queue.popleft()
+        dx, dy = DIR_TO_VEC[d]
+        front = (x + dx, y + dy)
+        if front in wanted:
+            return cost
+        moves = [(x, y, (d - 1) % 4), (x, y, (d + 1) % 4)]
+        if 0 <= front[0] < width and 0 <= front[1] < height and free(*front):
+            moves.append((front[0], front[1], d))
+        for move in moves:
+            if move not in seen:
+                seen.add(move)
+                queue.append((move, cost + 1))
+    return None
 
 
 class BabyAIBotExpert:
