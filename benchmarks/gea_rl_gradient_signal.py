@@ -17,9 +17,17 @@ off the diagonal (1: every rollout agrees, 0: noise) and ``|mean g| / mean |g|``
 LoRA's B matrices start at zero, which leaves its A matrices without a gradient; they are
 perturbed by ``--b-noise`` (the same for every rollout) so that both have one.
 
+With ``--sft-data`` it also prints, per rollout, the norm of the joint loss's SFT term as gea-rl adds it to
+one minibatch (``--sft-coef`` x the gradient of the SFT loss of ``--sft-spans`` spans, a fresh draw each
+rollout) and its cosine with the rollout's policy gradient, scaled to gea-rl's minibatch (the policy
+gradient of a minibatch of ``--minibatch`` samples is noisier: its norm is about ``|g| sqrt(n / minibatch)``
+when noise dominates, which the printed ``|g| at minibatch`` assumes).
+
 Usage:
     python benchmarks/gea_rl_gradient_signal.py                       # gea:babyai, 4 BabyAI levels x 4 envs
     python benchmarks/gea_rl_gradient_signal.py --tasks PickupDist --envs-per-task 16
+    python benchmarks/gea_rl_gradient_signal.py --init generalist --rollouts 2 \
+        --sft-data runs/data/babyai-train-128-5k runs/data/metaworld-train-128-5
 """
 
 from __future__ import annotations
@@ -77,6 +85,17 @@ def rollout_gradient(actor, pool, specs, tasks, seeds, observations, steps: int,
     return gradients[0], gradients[1], len(finished), float(np.mean(finished)) if finished else float("nan")
 
 
+def sft_gradient(actor, sampler, start: int, spans: int, lora: list[torch.Tensor]) -> torch.Tensor:
+    """The gradient of the SFT loss of ``spans`` spans from ``start`` on the LoRA parameters."""
+    from gea_agent.mllm.sft import make_batch
+
+    for p in lora:
+        p.grad = None
+    batch = make_batch(actor.model, [sampler.sample(start + k) for k in range(spans)])[0]
+    actor.model(batch).backward()
+    return torch.cat([p.grad.flatten() for p in lora])
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--init", default="babyai", help="GEA checkpoint (directory or shipped name)")
@@ -90,6 +109,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--b-noise", type=float, default=1e-3, help="std of the perturbation of LoRA's B")
     parser.add_argument("--render-size", type=int, default=128)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--sft-data", nargs="+", default=[], help="stage-1 datasets (gea-rl's --sft-data)")
+    parser.add_argument("--sft-spans", type=int, default=2, help="gea-rl's --sft-batch-size")
+    parser.add_argument("--sft-coef", type=float, default=0.1, help="gea-rl's --sft-coef")
+    parser.add_argument("--minibatch", type=int, default=1365, help="gea-rl's samples a minibatch (8,192 / 6)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
 
@@ -112,6 +135,13 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{args.init} on {', '.join(args.tasks)}: {len(pool)} envs x {args.rollout} steps = "
           f"{len(pool) * args.rollout} samples a rollout, LoRA r {args.lora_r} ({sum(p.numel() for p in lora):,} "
           "parameters)")
+    sampler = None
+    if args.sft_data:
+        from gea_agent.data.sampler import SpanSampler
+        from gea_agent.mllm.sft import open_sources
+
+        sampler = SpanSampler(open_sources(args.sft_data), context=actor.model.config.context, seed=args.seed,
+                              mode="every_target")
     gradients = []
     for k in range(args.rollouts):
         started = time.perf_counter()
@@ -123,6 +153,15 @@ def main(argv: list[str] | None = None) -> None:
         print(f"rollout {k}: {episodes} episodes, success {success:.2f}, |g| {gradient.norm():.4g}, "
               f"cosine of the update direction with the entropy gradient {along:+.3f}, "
               f"{time.perf_counter() - started:.0f} s", flush=True)
+        if sampler is not None:
+            actor.train()
+            sft = args.sft_coef * sft_gradient(actor, sampler, 1000 * k, args.sft_spans, lora)
+            at_minibatch = float(gradient.norm()) * np.sqrt(len(pool) * args.rollout / args.minibatch)
+            ratio = float(sft.norm()) / at_minibatch
+            cosine = float(torch.nn.functional.cosine_similarity(gradient, sft, dim=0))
+            print(f"  SFT term ({args.sft_coef:g} x {args.sft_spans} spans): |g_sft| {sft.norm():.4g}; "
+                  f"|g| at minibatch {args.minibatch} ~{at_minibatch:.4g}; ratio {ratio:.2f}; "
+                  f"cosine with the policy gradient {cosine:+.3f}", flush=True)
     stacked = torch.stack(gradients)
     unit = stacked / stacked.norm(dim=1, keepdim=True)
     cosines = unit @ unit.T
