@@ -320,3 +320,28 @@ def test_privileged_actions_to_go_falls_by_one_per_step_on_a_shortest_path(make_
     assert to_go == list(range(to_go[0], 0, -1))
     env.step("turn left")  # off the path: one more action to go (turning back), not fewer
     assert round(float(gea_envs.privileged_state(env)[0]) * level.max_steps) == 2
+
+
+def test_progress_reward_is_a_potential_difference_that_sums_to_the_start_distance(make_env):
+    # Telescoping: whatever the path, an episode's progress terms add up to progress_reward x the
+    # actions to go at reset (the potential is 0 once the mission is done). Default: minigrid's reward.
+    dense, sparse = make_env("gea/BabyAI-PickupDist-v0", progress_reward=0.1), make_env("gea/BabyAI-PickupDist-v0")
+    expert = gea_envs.make_expert(dense)
+    for seed in range(4):
+        obs, _ = dense.reset(seed=seed)
+        sparse.reset(seed=seed)
+        level = dense.unwrapped.level
+        start = round(float(gea_envs.privileged_state(dense)[0]) * level.max_steps)
+        totals, first = [0.0, 0.0], True
+        while True:
+            action = "turn left" if first else expert.act(obs)  # off the bot's path first, then the bot
+            obs, reward, terminated, truncated, info = dense.step(action)
+            _, plain, *_ = sparse.step(action)
+            totals = [totals[0] + reward, totals[1] + plain]
+            if first:  # one step's term: 0.1 x the change in actions to go
+                after = round(float(gea_envs.privileged_state(dense)[0]) * level.max_steps)
+                assert reward == pytest.approx(0.1 * (start - after)) and plain == 0.0
+            first = False
+            if terminated or truncated:
+                break
+        assert info["success"] and totals[0] - totals[1] == pytest.approx(0.1 * start)

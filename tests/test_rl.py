@@ -472,6 +472,24 @@ def test_the_critic_can_read_the_envs_privileged_state_beside_the_step(checkpoin
                         critic_state="privileged"), log=lambda *a: None)
 
 
+def test_env_options_reach_every_env_and_bad_ones_are_named(checkpoint, tmp_path):
+    from gea_agent.rl.train import make_envs
+
+    config = rl_config(checkpoint, tmp_path, env_options=["progress_reward=0.05"])
+    pool, _ = make_envs(config)
+    try:
+        assert [env.unwrapped.progress_reward for env in pool._envs.envs] == [0.05, 0.05]
+    finally:
+        pool.close()
+    with pytest.raises(ValueError, match="KEY=VALUE items"):
+        make_envs(rl_config(checkpoint, tmp_path, env_options=["progress_reward"]))
+    with pytest.raises(ValueError, match=r"does not take the env option\(s\) \['speed'\]"):
+        make_envs(rl_config(checkpoint, tmp_path, env_options=["speed=2"]))
+    model = train(rl_config(checkpoint, tmp_path / "dense", updates=1, env_options=["progress_reward=0.05"]),
+                  log=lambda *a: None)
+    assert json.loads((model / "rl_run.json").read_text())["env_options"] == {"progress_reward": 0.05}
+
+
 def test_worker_envs_report_the_in_process_envs_privileged_states():
     from gea_agent.rl.envs import EnvPool, ProcessEnvPool
 

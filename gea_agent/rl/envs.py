@@ -45,13 +45,19 @@ class EpisodeRecord:
         return cls(int(data["seed"]), list(data["actions"]))
 
 
-def make_env(env_id: str, split: str, render_size: int | None) -> gym.Env:
+def make_env(env_id: str, split: str, render_size: int | None, options: dict[str, Any] | None = None) -> gym.Env:
+    """``gym.make(env_id)`` on ``split``; ``options``: more keyword arguments of the env (e.g. a dense reward)."""
     import gea_envs  # noqa: F401  (registers gea/*; also sets Miniworld's headless rendering before pyglet loads)
 
-    kwargs: dict[str, Any] = {"split": split}
+    kwargs: dict[str, Any] = {"split": split, **(options or {})}
     if render_size is not None:
         kwargs["render_size"] = render_size
-    return gym.make(env_id, **kwargs)
+    try:
+        return gym.make(env_id, **kwargs)
+    except TypeError as err:
+        if options and "unexpected keyword argument" in str(err):
+            raise ValueError(f"{env_id} does not take the env option(s) {sorted(options)}: {err}") from err
+        raise
 
 
 def same_observation(a: dict[str, Any], b: dict[str, Any]) -> bool:
@@ -61,9 +67,10 @@ def same_observation(a: dict[str, Any], b: dict[str, Any]) -> bool:
 class _Envs:
     """Envs with their episode records: the part both pools share (a worker process holds one)."""
 
-    def __init__(self, env_ids: Sequence[str], split: str, render_size: int | None):
+    def __init__(self, env_ids: Sequence[str], split: str, render_size: int | None,
+                 options: dict[str, Any] | None = None):
         self.env_ids = list(env_ids)
-        self.envs = [make_env(env_id, split, render_size) for env_id in self.env_ids]
+        self.envs = [make_env(env_id, split, render_size, options) for env_id in self.env_ids]
         self.records: list[EpisodeRecord | None] = [None] * len(self.envs)
 
     def specs(self) -> list[EmbodimentSpec]:
@@ -111,8 +118,9 @@ class _Envs:
 class EnvPool:
     """Every slot's env in this process (the reference the worker pool must match)."""
 
-    def __init__(self, env_ids: Sequence[str], split: str = "train", render_size: int | None = None):
-        self._envs = _Envs(env_ids, split, render_size)
+    def __init__(self, env_ids: Sequence[str], split: str = "train", render_size: int | None = None,
+                 options: dict[str, Any] | None = None):
+        self._envs = _Envs(env_ids, split, render_size, options)
 
     def __len__(self) -> int:
         return len(self._envs.envs)
@@ -157,7 +165,7 @@ def _check_lengths(records: Sequence[Any], observations: Sequence[Any], count: i
                          f"for {count} envs")
 
 
-def _handle(held: dict[str, _Envs], command: str, payload: Any, build: tuple[list[str], str, int | None]) -> Any:
+def _handle(held: dict[str, _Envs], command: str, payload: Any, build: tuple[Any, ...]) -> Any:
     """One pool command, run in the worker on its envs (``held["envs"]`` once "make" built them)."""
     if command == "make":
         held["envs"] = _Envs(*build)
@@ -182,7 +190,8 @@ def _handle(held: dict[str, _Envs], command: str, payload: Any, build: tuple[lis
     raise ValueError(f"unknown command {command!r}")
 
 
-def _worker(conn: Any, env_ids: list[str], split: str, render_size: int | None) -> None:
+def _worker(conn: Any, env_ids: list[str], split: str, render_size: int | None,
+            options: dict[str, Any] | None = None) -> None:
     """A worker process: its envs answer the pool's commands until "close" (errors go back as text)."""
     import traceback
 
@@ -190,7 +199,7 @@ def _worker(conn: Any, env_ids: list[str], split: str, render_size: int | None) 
     while True:
         command, payload = conn.recv()
         try:
-            conn.send(("ok", _handle(held, command, payload, (env_ids, split, render_size))))
+            conn.send(("ok", _handle(held, command, payload, (env_ids, split, render_size, options))))
         except Exception:  # the trainer raises it, with the worker's traceback; the worker goes on
             conn.send(("error", traceback.format_exc()))
         if command == "close":
@@ -201,7 +210,7 @@ class ProcessEnvPool:
     """The slots' envs spread over ``workers`` processes (slot ``s`` in worker ``s % workers``)."""
 
     def __init__(self, env_ids: Sequence[str], split: str = "train", render_size: int | None = None,
-                 workers: int = 2):
+                 workers: int = 2, options: dict[str, Any] | None = None):
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.count = len(env_ids)
@@ -211,8 +220,8 @@ class ProcessEnvPool:
         self.pipes, self.processes = [], []
         for slots in self.owned:
             parent, child = context.Pipe()
-            process = context.Process(target=_worker, args=(child, [env_ids[s] for s in slots], split, render_size),
-                                      daemon=True)
+            process = context.Process(target=_worker, daemon=True,
+                                      args=(child, [env_ids[s] for s in slots], split, render_size, options))
             process.start()
             child.close()
             self.pipes.append(parent)
@@ -273,10 +282,11 @@ class ProcessEnvPool:
                 process.join(timeout=10)
 
 
-def make_pool(env_ids: Sequence[str], split: str, render_size: int | None, workers: int) -> EnvPool | ProcessEnvPool:
+def make_pool(env_ids: Sequence[str], split: str, render_size: int | None, workers: int,
+              options: dict[str, Any] | None = None) -> EnvPool | ProcessEnvPool:
     """``workers`` 0: every env in this process; otherwise that many worker processes."""
     if workers < 0:
         raise ValueError(f"env_workers must be >= 0, got {workers}")
     if workers == 0:
-        return EnvPool(env_ids, split, render_size)
-    return ProcessEnvPool(env_ids, split, render_size, workers)
+        return EnvPool(env_ids, split, render_size, options)
+    return ProcessEnvPool(env_ids, split, render_size, workers, options)

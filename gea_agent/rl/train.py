@@ -59,6 +59,9 @@ class RLConfig:
     env_workers: int = 0  # 0: envs step in the trainer's process; N: in N worker processes (same results)
     split: str = "train"
     render_size: int | None = None  # None: the env's default (the model resizes to its image size)
+    # More keyword arguments of every env, as KEY=VALUE (VALUE read as YAML), e.g. BabyAI's dense
+    # "progress_reward=0.05" (not from the paper: its RL domains have dense rewards of their own).
+    env_options: list[str] = field(default_factory=list)
     updates: int = 100
     rollout: int = 128
     epochs: int = 2
@@ -99,10 +102,24 @@ class RLConfig:
         return {k: v for k, v in asdict(self).items() if k not in bookkeeping}
 
 
+def env_options(config: RLConfig) -> dict[str, Any]:
+    """``--env-options KEY=VALUE ...`` as keyword arguments (each VALUE parsed as YAML: 0.05, true, text)."""
+    import yaml
+
+    options = {}
+    for item in config.env_options:
+        key, sep, value = item.partition("=")
+        if not sep or not key.isidentifier():
+            raise ValueError(f"--env-options takes KEY=VALUE items, e.g. progress_reward=0.05; got {item!r}")
+        options[key] = yaml.safe_load(value)
+    return options
+
+
 def make_envs(config: RLConfig) -> tuple[EnvPool | ProcessEnvPool, list[int]]:
     """The pool of ``envs_per_task`` envs of each task (slot order: task-major) and each slot's task."""
     tasks = [task for task in range(len(config.env_ids)) for _ in range(config.envs_per_task)]
-    pool = make_pool([config.env_ids[t] for t in tasks], config.split, config.render_size, config.env_workers)
+    pool = make_pool([config.env_ids[t] for t in tasks], config.split, config.render_size, config.env_workers,
+                     env_options(config))
     return pool, tasks
 
 
@@ -158,7 +175,7 @@ def privileged_width(config: RLConfig) -> int:
 
     widths = []
     for env_id in dict.fromkeys(config.env_ids):
-        env = make_env(env_id, config.split, config.render_size)
+        env = make_env(env_id, config.split, config.render_size, env_options(config))
         try:
             env.reset(seed=0)
             widths.append(len(gea_envs.privileged_state(env)))
@@ -443,6 +460,7 @@ def train(config: RLConfig, log: Any = print) -> Path:
     merged.save(out / MODEL_DIR)
     record = {"format": "gea-rl/1", **init_provenance(config.init),
               "env_ids": config.env_ids, "split": config.split, "envs_per_task": config.envs_per_task,
+              "env_options": env_options(config),
               "updates": config.updates, "env_steps": config.updates * batch_size, "wall_s": round(wall_s, 1),
               "sft_data": config.sft_data, "sft_coef": config.sft_coef if config.sft_data else 0.0,
               "lora_r": config.lora_r, "critic_state": config.critic_state, "temperature": config.temperature}

@@ -48,12 +48,20 @@ class BabyAIEnv(GEAEnv):
         task: level name without prefix, e.g. ``"GoToRedBall"`` (``BabyAI-GoToRedBall-v0``).
         split: ``"train"`` or ``"test"`` (disjoint seed ranges from ``benchmarks.yaml``).
         render_size: observation size; the grid is drawn at a tile size that covers it, then resized.
+        progress_reward: a dense term for RL training, added to minigrid's reward: this much per action
+            by which a step shortens the shortest path to the subgoal (negative when it lengthens it;
+            :meth:`privileged_state`'s "actions to go", 0 once the mission is done). It is a potential
+            difference (Ng et al. 1999), the BabyAI counterpart of Habitat Pick's distance reward, so it
+            does not change which policies are optimal. 0 (default): minigrid's sparse reward alone.
+            Success and the leaderboard's scores do not depend on it.
     """
 
-    def __init__(self, task: str, *, benchmark: str = "babyai", **options: Unpack[EnvOptions]):
+    def __init__(self, task: str, *, benchmark: str = "babyai", progress_reward: float = 0.0,
+                 **options: Unpack[EnvOptions]):
         super().__init__(babyai_spec(task, benchmark), **options)
         self.level = gym.make(f"BabyAI-{task}-v0").unwrapped
         self.last_action: int | None = None
+        self.progress_reward = float(progress_reward)
 
     def _reset_sim(self, sim_seed: int, options: dict[str, Any] | None) -> str:
         # Level generators print "Sampling rejected: ..." while searching for a valid layout.
@@ -64,9 +72,14 @@ class BabyAIEnv(GEAEnv):
 
     def _step_sim(self, action: int | np.ndarray) -> SimStep:
         self.last_action = int(action)
+        before = self._actions_to_go() if self.progress_reward else 0
         _, reward, terminated, truncated, _ = self.level.step(self.last_action)
         # minigrid gives a positive reward only when the mission is accomplished.
-        return SimStep(float(reward), terminated, truncated, success=bool(terminated and reward > 0))
+        success = bool(terminated and reward > 0)
+        if self.progress_reward:
+            after = 0 if success else self._actions_to_go()
+            reward += self.progress_reward * (before - after)
+        return SimStep(float(reward), terminated, truncated, success=success)
 
     def _noop_sim(self) -> bool:
         # The level's own time limit (no TimeLimit wrapper): an invalid action spends a step of it.
@@ -91,12 +104,16 @@ class BabyAIEnv(GEAEnv):
         critic (``gea-rl --critic-state privileged``). Agents never see it.
         """
         level = self.level
+        to_go = self._actions_to_go()
+        return np.array([to_go / level.max_steps, level.step_count / level.max_steps,
+                         float(to_go < level.max_steps), float(level.carrying is not None)], dtype=np.float32)
+
+    def _actions_to_go(self) -> int:
+        """Shortest-path actions to the current subgoal (:meth:`privileged_state`); ``max_steps`` if none."""
+        level = self.level
         goal = _subgoal(level.instrs, level)
         distance = _actions_to_face(level, goal[0]) if goal is not None else None
-        found = distance is not None
-        to_go = (distance + goal[1]) if found else level.max_steps
-        return np.array([min(to_go, level.max_steps) / level.max_steps, level.step_count / level.max_steps,
-                         float(found), float(level.carrying is not None)], dtype=np.float32)
+        return level.max_steps if distance is None else min(distance + goal[1], level.max_steps)
 
     def close(self) -> None:
         self.level.close()
