@@ -9,8 +9,8 @@
 #   bash scripts/reproduce_gea_rl.sh [data|base|online|snapshot N|success|iql|evals|table|all|s17|s18]
 # s17 (not in all): session 17's runs (docs/rl.md "Session 17"): the step critic, PPO at T=0.25 and the
 # context-3 base, each on the same test episodes; it needs the data and base stages.
-# s18 (not in all): session 18's runs (docs/rl.md "Session 18"): s17's run A with the critic reading BabyAI's
-# privileged state (--critic-state privileged), with the joint SFT of s17 and with 3x its weight on 3x the spans.
+# s18 (not in all): session 18's runs (docs/rl.md "Session 18"): s17's run A with a privileged critic and
+# BabyAI's progress reward, at GAE lambda 0.95 and 0.3; it needs the data and base stages.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=.venv/bin
@@ -132,19 +132,23 @@ if [[ $STAGE == s17 ]]; then  # ~65 s an update on one core; the two runs side b
   $BIN/gea-leaderboard paired runs/lb/s17-rl-mw runs/lb/s17-base-mw
 fi
 
-if [[ $STAGE == s18 ]]; then  # ~65 s an update on one core each; the two runs side by side
+if [[ $STAGE == s18 ]]; then  # ~70 s an update on one core each; the runs two at a time
+  # s17's run A with the critic reading BabyAI's privileged state (its shortest path to the subgoal) and
+  # BabyAI's potential-based progress reward (0.1 an action of that path), at the paper's GAE lambda 0.95
+  # and at 0.3. The shorter diagnostic runs of docs/rl.md "Session 18" are these with the changes it names.
   S18=(--init generalist --env-ids $IDS --envs-per-task 16 --render-size 128 --lr 2e-3 --value-lr 1e-3 --ent-coef 1e-2
-       --critic-state privileged --lora-r 16 --lora-alpha 32 --lora-dropout 0 --value-hidden 256
-       --sft-data runs/data/babyai-train-128-5k runs/data/metaworld-train-128-5)
+       --critic-state privileged --env-options progress_reward=0.1 --lora-r 16 --lora-alpha 32 --lora-dropout 0
+       --value-hidden 256 --sft-data runs/data/babyai-train-128-5k runs/data/metaworld-train-128-5)
   S18_UPDATES=${S18_UPDATES:-80}
-  $BIN/gea-rl "${S18[@]}" --updates $S18_UPDATES --out runs/rl/s18-priv &
-  $BIN/gea-rl "${S18[@]}" --sft-coef 0.3 --sft-batch-size 6 --updates $S18_UPDATES --out runs/rl/s18-priv-sft03
+  $BIN/gea-rl "${S18[@]}" --updates $S18_UPDATES --out runs/rl/s18-shaped &
+  $BIN/gea-rl "${S18[@]}" --gae-lambda 0.3 --updates $S18_UPDATES --out runs/rl/s18-shaped-lam03
   wait
-  for arm in priv priv-sft03; do
-    $BIN/gea-leaderboard run --agent gea:runs/rl/s18-$arm/model --label "privileged critic ($arm), greedy" "${LB[@]}" \
+  $BIN/python benchmarks/gea_rl_credit.py --run runs/rl/s18-shaped-lam03
+  for arm in shaped shaped-lam03; do
+    $BIN/gea-leaderboard run --agent gea:runs/rl/s18-$arm/model --label "$arm, greedy" "${LB[@]}" \
       --out runs/lb/s18-$arm-greedy
-    $BIN/gea-leaderboard run --agent gea:runs/rl/s18-$arm/model,temperature=1.0 --label "privileged critic ($arm), T=1" \
-      "${LB[@]}" --out runs/lb/s18-$arm-t1
+    $BIN/gea-leaderboard run --agent gea:runs/rl/s18-$arm/model,temperature=1.0 --label "$arm, T=1" "${LB[@]}" \
+      --out runs/lb/s18-$arm-t1
     $BIN/gea-leaderboard paired runs/lb/s18-$arm-greedy runs/lb/s16-base-greedy
     $BIN/gea-leaderboard paired runs/lb/s18-$arm-t1 runs/lb/s16-base-t1
   done
