@@ -383,6 +383,8 @@ def test_describe_reports_rl_on_top_of_the_sft_budget(tmp_path):
                                     "babyai expert data")
     (model / "rl_run.json").write_text(json.dumps(dict(record, wall_s=42.0, sft_coef=0.0, init_training=None)))
     assert describe(str(model)).startswith("RL (PPO) 61,440 env steps, 120 updates, 42 s, on")
+    (model / "rl_run.json").write_text(json.dumps(dict(record, env_options={"progress_reward": 0.1})))
+    assert describe(str(model)).startswith("RL (PPO + 0.1 SFT, envs with progress_reward=0.1) 61,440 env steps")
 
 
 def test_describe_reports_offline_arms_on_top_of_the_base_budget(tmp_path):

@@ -52,6 +52,8 @@ def describe(arg: str) -> str:
         loss = f"PPO + {rl['sft_coef']:g} SFT" if rl.get("sft_coef") else "PPO"
         if rl.get("temperature", 1.0) != 1.0:  # the policy it trained samples at that temperature
             loss += f", sampled at T={rl['temperature']:g}"
+        if rl.get("env_options"):  # a training-only reward term such as BabyAI's progress_reward
+            loss += ", envs with " + ", ".join(f"{k}={v}" for k, v in rl["env_options"].items())
         return (f"RL ({loss}) {rl['env_steps']:,} env steps, {rl['updates']:,} updates, {duration}, on {tasks} "
                 f"({rl['split']}); from {rl.get('init_training') or 'a checkpoint whose budget is not stated'}")
     if (root / "iql_run.json").is_file():
