@@ -62,18 +62,23 @@ class BabyAIEnv(GEAEnv):
         self.level = gym.make(f"BabyAI-{task}-v0").unwrapped
         self.last_action: int | None = None
         self.progress_reward = float(progress_reward)
+        # The grid's actions to go, searched once per grid state: the progress term's "after" is the next
+        # step's "before" and the critic's privileged state of the same observation.
+        self._to_go: int | None = None
 
     def _reset_sim(self, sim_seed: int, options: dict[str, Any] | None) -> str:
         # Level generators print "Sampling rejected: ..." while searching for a valid layout.
         with contextlib.redirect_stdout(io.StringIO()):
             obs, _ = self.level.reset(seed=sim_seed)
         self.last_action = None
+        self._to_go = None
         return obs["mission"]
 
     def _step_sim(self, action: int | np.ndarray) -> SimStep:
         self.last_action = int(action)
         before = self._actions_to_go() if self.progress_reward else 0
         _, reward, terminated, truncated, _ = self.level.step(self.last_action)
+        self._to_go = None
         # minigrid gives a positive reward only when the mission is accomplished.
         success = bool(terminated and reward > 0)
         if self.progress_reward:
@@ -110,10 +115,12 @@ class BabyAIEnv(GEAEnv):
 
     def _actions_to_go(self) -> int:
         """Shortest-path actions to the current subgoal (:meth:`privileged_state`); ``max_steps`` if none."""
-        level = self.level
-        goal = _subgoal(level.instrs, level)
-        distance = _actions_to_face(level, goal[0]) if goal is not None else None
-        return level.max_steps if distance is None else min(distance + goal[1], level.max_steps)
+        if self._to_go is None:
+            level = self.level
+            goal = _subgoal(level.instrs, level)
+            distance = _actions_to_face(level, goal[0]) if goal is not None else None
+            self._to_go = level.max_steps if distance is None else min(distance + goal[1], level.max_steps)
+        return self._to_go
 
     def close(self) -> None:
         self.level.close()
@@ -125,18 +132,25 @@ def _positions(desc: Any) -> list[tuple[int, int]]:
 
 def _subgoal(instr: Any, level: Any) -> tuple[list[tuple[int, int]], int] | None:
     """(cells to face, actions after facing one) of the first unfinished clause of ``instr``; None if unknown."""
-    name = type(instr).__name__
-    if name in ("BeforeInstr", "AndInstr"):
+    from minigrid.envs.babyai.core.verifier import (
+        AfterInstr,
+        AndInstr,
+        BeforeInstr,
+        GoToInstr,
+        OpenInstr,
+        PickupInstr,
+        PutNextInstr,
+    )
+
+    if isinstance(instr, BeforeInstr | AndInstr):
         return _subgoal(instr.instr_a if instr.a_done != "success" else instr.instr_b, level)
-    if name == "AfterInstr":  # "do a after you do b": b first
+    if isinstance(instr, AfterInstr):  # "do a after you do b": b first
         return _subgoal(instr.instr_b if instr.b_done != "success" else instr.instr_a, level)
-    if name == "GoToInstr":
+    if isinstance(instr, GoToInstr):
         return _positions(instr.desc), 0
-    if name == "OpenInstr":
+    if isinstance(instr, OpenInstr | PickupInstr):  # then a toggle or a pick up
         return _positions(instr.desc), 1
-    if name == "PickupInstr":
-        return _positions(instr.desc), 1
-    if name == "PutNextInstr":
+    if isinstance(instr, PutNextInstr):
         moving = instr.desc_move.obj_set
         if not any(level.carrying is obj for obj in moving):
             return _positions(instr.desc_move), 1
