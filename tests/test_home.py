@@ -27,6 +27,7 @@ from env_checks import strict_check_env  # noqa: E402
 
 from gea_envs.domains.home.catalog import OBJECTS, RECEPTACLES  # noqa: E402
 from gea_envs.domains.home.env import HomeEnv, home_spec  # noqa: E402
+from gea_envs.domains.home.expert import SEARCH_TURNS, VisualServoExpert, visible_target  # noqa: E402
 from gea_envs.domains.home.house import NavGrid, generate_house  # noqa: E402
 from gea_envs.domains.home.langr import langr_spec  # noqa: E402
 from gea_envs.domains.home.sim import MAX_FORWARD, MAX_TURN  # noqa: E402
@@ -47,8 +48,11 @@ def signature(seed: int) -> tuple:
     return rooms, furniture, doors
 
 
-def run(env: gym.Env, seed: int) -> dict:
-    expert = gea_envs.make_expert(env)
+EXPERTS = {"planner": gea_envs.make_expert, "visual": VisualServoExpert}
+
+
+def run(env: gym.Env, seed: int, expert: str = "planner") -> dict:
+    expert = EXPERTS[expert](env)
     obs, info = env.reset(seed=seed)
     first = obs
     rewards, dists, done = [], [env.unwrapped.distance_to_goal()], False
@@ -264,7 +268,7 @@ def test_nav_success_is_judged_on_the_stop_signal(nav):
 def test_expert_solves_test_episodes_and_the_dense_reward_rises_along_it(make_env, env_id: str):
     env = make_env(env_id)
     for seed in (0, 1):
-        result = run(env, seed)
+        result = run(env, seed, "planner")
         assert result["info"]["success"], (env_id, seed, result["info"])
         shaped = np.cumsum(result["rewards"][:-1])  # without the final step's success bonus
         dists = np.array(result["dists"])
@@ -274,20 +278,49 @@ def test_expert_solves_test_episodes_and_the_dense_reward_rises_along_it(make_en
         assert result["rewards"][-1] >= 9.9  # Habitat's success reward (10) on the last step, less the slack
 
 
+@pytest.mark.parametrize("env_id", [PICK, PLACE, NAV])
+def test_visual_servo_expert_solves_test_episodes_without_collisions(make_env, env_id: str):
+    env = make_env(env_id)
+    for seed in (0, 1, 2):
+        result = run(env, seed, "visual")
+        assert result["info"]["success"] and result["info"]["collisions"] == 0, (env_id, seed, result["info"])
+
+
+def test_visual_servo_expert_searches_by_turning_left_while_the_target_is_out_of_view(make_env):
+    """Out of view, its action must not depend on where the (unseen) target is: always the same turn."""
+    env = make_env(PICK)
+    expert = VisualServoExpert(env)
+    for seed in range(40):
+        obs, _ = env.reset(seed=seed)
+        if visible_target(env.unwrapped) is None:
+            break
+    else:
+        pytest.fail("no test episode of 40 starts with the object out of view")
+    left = np.array([0.0, 1.0, 0.0], dtype=np.float32)
+    for turn in range(SEARCH_TURNS):
+        if visible_target(env.unwrapped) is not None:
+            break
+        action = expert.act(obs)
+        assert np.array_equal(action, left), (turn, action)
+        obs, *_ = env.step(action)
+    assert turn > 0  # it did search: the first step's object was out of view
+
+
 @pytest.mark.slow
+@pytest.mark.parametrize("expert", sorted(EXPERTS))
 @pytest.mark.parametrize("benchmark", BENCHMARKS)
-def test_expert_success_on_the_test_split(benchmark: str):
-    """The numbers in docs/home.md: 5 test episodes per task."""
+def test_expert_success_on_the_test_split(benchmark: str, expert: str):
+    """The numbers in docs/home.md: 5 test episodes per task, for each expert."""
     wins = total = 0
     for task in gea_envs.list_tasks(benchmark):
         env = gym.make(gea_envs.env_id(benchmark, task), split="test")
         try:
             for seed in range(5):
-                wins += run(env, seed)["info"]["success"]
+                wins += run(env, seed, expert)["info"]["success"]
                 total += 1
         finally:
             env.close()
-    assert wins / total >= EXPERT_FLOOR, f"{benchmark}: {wins}/{total}"
+    assert wins / total >= EXPERT_FLOOR, f"{benchmark} ({expert}): {wins}/{total}"
 
 
 # -- headless rendering ----------------------------------------------------------------------------

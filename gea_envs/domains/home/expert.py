@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from gea_envs.domains.home.sim import MAX_FORWARD, MAX_TURN, bearing
+from gea_envs.domains.home.sim import MAX_FORWARD, MAX_TURN, VIEW_HALF_ANGLE, bearing
 
 if TYPE_CHECKING:
     from gea_envs.domains.home.env import HomeEnv
@@ -66,11 +66,7 @@ class HomeExpert:
         # sight (from a doorway a jamb can hide it).
         if (math.hypot(gx - x, gz - z) <= _act_dist(env) and env.distance_to_goal() <= _act_dist(env) + 0.1
                 and sim.line_of_sight(x, z, gx, gz)):
-            error = bearing(heading, x, z, gx, gz)
-            if abs(error) > AIM:
-                return np.array([0.0, np.clip(error / MAX_TURN, -1, 1), 0.0], dtype=np.float32)
-            grip = -1.0 if env.kind == "place" else 1.0
-            return np.array([0.0, 0.0, grip], dtype=np.float32)
+            return self.aim_then_act()
         waypoint = next_waypoint(grid, field, x, z)
         if waypoint is None:  # off the grid (never seen): head straight for the goal
             waypoint = (gx, gz)
@@ -78,8 +74,95 @@ class HomeExpert:
         forward, turn = steer(bearing(heading, x, z, wx, wz), math.hypot(wx - x, wz - z))
         return np.array([forward, turn, 0.0], dtype=np.float32)
 
+    def aim_then_act(self) -> np.ndarray:
+        """Turn on the spot to face the goal point within ``AIM``, then grasp / release / stop."""
+        env = self.env
+        x, z, heading = env.sim.pose
+        error = bearing(heading, x, z, *env.goal_point())
+        if abs(error) > AIM:
+            return np.array([0.0, np.clip(error / MAX_TURN, -1, 1), 0.0], dtype=np.float32)
+        grip = -1.0 if env.kind == "place" else 1.0
+        return np.array([0.0, 0.0, grip], dtype=np.float32)
+
 
 def _act_dist(env: HomeEnv) -> float:
     from gea_envs.domains.home.env import ACT_DIST
 
     return ACT_DIST + 0.05  # the goal cells' own tolerance plus the grid's half cell
+
+
+SIGHT = 6.0  # metres: a target farther than this counts as not seen (it is a few pixels at 128 px)
+# Act on the straight-line distance the frame shows, just inside the grasp / place reach and HomeNav's
+# success distance (both 1.0 m); the planner's geodesic test can send it round the furniture from here.
+SEEN_ACT_DIST = 0.95
+SEARCH_TURNS = round(2 * math.pi / MAX_TURN)  # a full turn on the spot
+
+
+def visible_target(env: HomeEnv) -> tuple[float, float] | None:
+    """The target point the head camera shows now (inside the 60 degree cone, no wall between, within
+    ``SIGHT``), or None. Place / Nav: a receptacle shows when its nearest point or its centre does."""
+    sim = env.sim
+    x, z, heading = sim.pose
+    points = [env.goal_point()]
+    if env.kind != "pick":
+        points.append(sim.receptacle(env.target).rect.center)
+    for tx, tz in points:
+        if (math.hypot(tx - x, tz - z) <= SIGHT and abs(bearing(heading, x, z, tx, tz)) <= VIEW_HALF_ANGLE
+                and sim.line_of_sight(x, z, tx, tz)):
+            return tx, tz
+    return None
+
+
+class VisualServoExpert(HomeExpert):
+    """A planner that acts on what the head camera shows whenever it can: data a memoryless policy can imitate.
+
+    :class:`HomeExpert` steers along the shortest path from the first step, also while the target is
+    out of view or when the path bends away from a target in view: each of those actions depends on
+    state the camera does not show, so a policy that imitates it from the frame sees the same view
+    labelled "turn left" in one episode and "turn right" in another (the imitation gap; Weihs et al.
+    2021), and greedy decoding oscillates between the two. This expert:
+
+    1. **target in view** (inside the 60 degree view cone, no wall between, within ``SIGHT``): turns
+       towards the target itself and drives at it; once within ``SEEN_ACT_DIST`` in a straight line,
+       aims, then grasps / releases / stops as :class:`HomeExpert` does;
+    2. **not in view**: turns left on the spot, always the same way, for at most one full turn;
+    3. falls back to :class:`HomeExpert`'s shortest path when the straight drive is blocked (the target
+       is on the far side of its own receptacle, or round a corner; kept until it acts) or after a full
+       turn without seeing the target (another room: HomeNav).
+
+    Its episodes are longer than :class:`HomeExpert`'s (the search), and still succeed (``benchmarks/home_experts.py
+    --expert visual``). Collect with ``gea-collect --expert gea_envs.domains.home.expert:VisualServoExpert``.
+    """
+
+    def __init__(self, env: Any):
+        super().__init__(getattr(env, "unwrapped", env))  # gea-collect's --expert module:callable passes gym.make's env
+        self._episode = -1
+        self._searched = 0
+        self._detour = False
+
+    def act(self, obs: dict[str, Any]) -> np.ndarray:
+        env, sim = self.env, self.env.sim
+        if env.episode_id != self._episode:
+            self._episode, self._searched, self._detour = env.episode_id, 0, False
+        x, z, heading = sim.pose
+        gx, gz = env.goal_point()
+        seen = visible_target(env)
+        if seen is not None and math.hypot(gx - x, gz - z) <= SEEN_ACT_DIST:
+            return self.aim_then_act()
+        if self._detour:
+            return super().act(obs)
+        if seen is None:
+            if self._searched < SEARCH_TURNS:
+                self._searched += 1
+                return np.array([0.0, 1.0, 0.0], dtype=np.float32)
+            return super().act(obs)
+        self._searched = 0
+        tx, tz = seen
+        forward, turn = steer(bearing(heading, x, z, tx, tz), math.hypot(tx - x, tz - z))
+        if forward > 0:
+            new_heading = heading + turn * MAX_TURN
+            step = forward * MAX_FORWARD
+            if sim.collides(x + math.cos(new_heading) * step, z - math.sin(new_heading) * step):
+                self._detour = True
+                return super().act(obs)
+        return np.array([forward, turn, 0.0], dtype=np.float32)
