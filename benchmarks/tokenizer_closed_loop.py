@@ -31,12 +31,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--split", default="test")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--render-size", type=int, default=32)
+    parser.add_argument("--expert", default="expert",
+                        help="as gea-collect's: 'expert' (the scripted one) or module:callable")
     parser.add_argument("--json")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     tokenizer = ActionTokenizer.load(args.tokenizer)
     result = closed_loop(tokenizer, args.benchmark, args.tasks, args.episodes, args.split, args.seed,
-                         args.render_size, log=lambda m: print(m, flush=True))
+                         args.render_size, log=lambda m: print(m, flush=True), expert=args.expert)
     for mode in ("raw", "tokenized"):
         r = result[mode]
         print(f"{mode:>9}: success {r['success_rate']:.3f} over {r['episodes']} episodes, "

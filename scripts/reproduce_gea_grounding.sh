@@ -282,6 +282,115 @@ if [[ $STAGE == home ]]; then  # session 15: Home (HomePick / HomePlace / HomeNa
     --out runs/lb/generalist-s11-six
 fi
 
+if [[ $STAGE == home-visual ]]; then  # session 19: Home data from VisualServoExpert; the shipped gea:generalist
+  HIGHWAY=highway-fast,merge,roundabout,intersection
+  VIS=gea_envs.domains.home.expert:VisualServoExpert
+  LB=(--split test --workers 1 --batch-size 10 --video-episodes 0)
+  BC=(--val-episodes-per-task 0 --extractor patch_cnn --patch 8 --layer-norm --image-size 128 --eval-every 500
+      --log-every 100 --steps 1500)
+  START=runs/gea/generalist-s11  # session 11's gea:generalist, the shipped one until session 19
+  [[ -f $START/gea.json ]] || { mkdir -p $START && git archive f1ad7d5 gea_agent/checkpoints/gea-generalist \
+    | tar -x --strip-components=3 -C $START; }
+  $BIN/python benchmarks/home_experts.py --episodes 5 --split test --expert planner
+  $BIN/python benchmarks/home_experts.py --episodes 5 --split test --expert visual
+  # Data (4.4 min for HomePick's 5,000 episodes): the visual expert, the planner (the control), DART-style.
+  $BIN/gea-collect --benchmark home_pick --split train --episodes 250 --render-size 128 --workers 1 --chunk-size 50 \
+    --expert $VIS --out runs/data/home_pick-train-128-vis250 --quiet
+  $BIN/gea-collect --benchmark home_pick --split train --episodes 250 --render-size 128 --workers 1 --chunk-size 50 \
+    --expert $VIS --random-action-prob 0.2 --out runs/data/home_pick-train-128-vis250-dart --quiet
+  $BIN/gea-collect --benchmark home_pick --split train --episodes 250 --render-size 128 --workers 1 --chunk-size 50 \
+    --out runs/data/home_pick-train-128-250 --quiet
+  $BIN/gea-collect --benchmark home_pick --split train --episodes 2 --seed 1 --render-size 128 --workers 1 \
+    --chunk-size 25 --out runs/data/home_pick-heldout-128 --quiet
+  $BIN/gea-collect --benchmark home_place --split train --episodes 100 --render-size 128 --workers 1 --chunk-size 50 \
+    --expert $VIS --out runs/data/home_place-train-128-vis100 --quiet
+  $BIN/gea-collect --benchmark home_nav --split train --episodes 50 --render-size 128 --workers 1 --chunk-size 25 \
+    --expert $VIS --out runs/data/home_nav-train-128-vis50 --quiet
+  for home in home_pick home_place home_nav; do
+    $BIN/gea-collect --benchmark $home --split train --episodes 2 --seed 1 --render-size 128 --workers 1 \
+      --chunk-size 25 --expert $VIS --out runs/data/$home-heldout-128-vis --quiet
+  done
+  # Replay of the domains the generalist knows (about 15 min of one core in all).
+  $BIN/gea-collect --benchmark babyai --split train --episodes 300 --render-size 128 --workers 1 --chunk-size 100 \
+    --out runs/data/babyai-train-128-5k --quiet
+  $BIN/gea-collect --benchmark babyai --split train --episodes 1000 --render-size 128 --workers 1 --chunk-size 100 \
+    --out runs/data/babyai-train-128-17k --quiet
+  $BIN/gea-collect --benchmark babyai --split train --episodes 25 --seed 1 --render-size 128 --workers 1 \
+    --chunk-size 50 --out runs/data/babyai-heldout-128 --quiet
+  $BIN/gea-collect --benchmark langr --tasks train --episodes 1500 --workers 1 --chunk-size 100 \
+    --out runs/data/langr-train-128-1500 --quiet
+  $BIN/gea-collect --benchmark langr --tasks train --episodes 100 --seed 1 --workers 1 --chunk-size 100 \
+    --out runs/data/langr-heldout-128 --quiet
+  $BIN/gea-collect --benchmark metaworld --split train --episodes 5 --render-size 128 --workers 1 \
+    --out runs/data/metaworld-train-128-5 --quiet
+  $BIN/gea-collect --benchmark highway --tasks ${HIGHWAY//,/ } --episodes 25 --render-size 128 --workers 1 \
+    --chunk-size 25 --out runs/data/highway-train-128-25 --quiet
+  # The BC CNN on HomePick: planner vs visual-servo labels, more updates, DART (3 min each at 1,500 updates).
+  $BIN/gea-leaderboard run --agent random --benchmarks home_pick --episodes 10 "${LB[@]}" --out runs/lb/random-home_pick
+  for run in home_pick-train-128-250:bc250 home_pick-train-128-vis250:bcvis250 home_pick-train-128-vis250-dart:bcvis250dart; do
+    data=${run%%:*}; name=${run#*:}
+    heldout=runs/data/home_pick-heldout-128-vis; [[ $name == bc250 ]] && heldout=runs/data/home_pick-heldout-128
+    $BIN/gea-bc --data runs/data/$data --val-data $heldout "${BC[@]}" --out runs/bc/${data#home_pick-train-128-}
+    $BIN/gea-leaderboard run --agent bc:runs/bc/${data#home_pick-train-128-} --benchmarks home_pick --episodes 10 \
+      "${LB[@]}" --out runs/lb/$name-home_pick
+    $BIN/gea-leaderboard paired runs/lb/$name-home_pick runs/lb/random-home_pick
+  done
+  $BIN/gea-bc --data runs/data/home_pick-train-128-vis250 --val-data runs/data/home_pick-heldout-128-vis "${BC[@]}" \
+    --steps 5000 --eval-every 1000 --log-every 500 --out runs/bc/vis250-5k
+  $BIN/gea-leaderboard run --agent bc:runs/bc/vis250-5k --benchmarks home_pick --episodes 10 "${LB[@]}" \
+    --out runs/lb/bcvis250-5k-home_pick
+  $BIN/gea-leaderboard paired runs/lb/bcvis250-home_pick runs/lb/bc250-home_pick
+  # GEA with all three Home sets (ft-home-vis, not shipped) and with HomePick's only (ft-pick-vis: shipped).
+  for tok in generalist-home-vis:"home_pick-train-128-vis250 home_place-train-128-vis100 home_nav-train-128-vis50" \
+             generalist-pick-vis:home_pick-train-128-vis250; do
+    dirs=(${tok#*:}); $BIN/python -m gea_agent.tokenizer.extend --declared-range \
+      --tokenizer $START/action_tokenizer --data "${dirs[@]/#/runs/data/}" --out runs/tokenizer/${tok%%:*}
+  done
+  $BIN/python benchmarks/tokenizer_closed_loop.py --tokenizer runs/tokenizer/generalist-pick-vis --benchmark home_pick \
+    --episodes 3 --render-size 64 --tasks red-ball blue-key rubber-duck traffic-cone --expert $VIS
+  $BIN/gea-sft --init $START --action-tokenizer runs/tokenizer/generalist-home-vis --data runs/data/babyai-train-128-5k \
+    runs/data/metaworld-train-128-5 runs/data/highway-train-128-25 runs/data/langr-train-128-1500 \
+    runs/data/home_pick-train-128-vis250 runs/data/home_place-train-128-vis100 runs/data/home_nav-train-128-vis50 \
+    --val-data runs/data/babyai-heldout-128 runs/data/langr-heldout-128 runs/data/home_{pick,place,nav}-heldout-128-vis \
+    --weights babyai=2,highway=0.5,langr=0.5,home_pick=1.5,home_place=1,home_nav=1 --steps 6000 --batch-size 16 \
+    --lr 2e-4 --warmup-fraction 0.02 --log-every 250 --save-every 1000 --val-every 1000 --out runs/gea/ft-home-vis
+  $BIN/gea-sft --init $START --action-tokenizer runs/tokenizer/generalist-pick-vis --data runs/data/babyai-train-128-17k \
+    runs/data/metaworld-train-128-5 runs/data/highway-train-128-25 runs/data/langr-train-128-1500 \
+    runs/data/home_pick-train-128-vis250 \
+    --val-data runs/data/babyai-heldout-128 runs/data/langr-heldout-128 runs/data/home_pick-heldout-128-vis \
+    --weights babyai=4,metaworld=2,highway=1,langr=1,home_pick=2 --steps 5000 --batch-size 16 \
+    --lr 2e-4 --warmup-fraction 0.02 --log-every 250 --save-every 1000 --val-every 1000 --out runs/gea/ft-pick-vis
+  for home in home_pick home_place home_nav; do
+    [[ $home == home_pick ]] || $BIN/gea-leaderboard run --agent random --benchmarks $home --episodes 10 "${LB[@]}" \
+      --out runs/lb/random-$home
+    $BIN/gea-leaderboard run --agent gea:runs/gea/ft-home-vis --benchmarks $home --episodes 10 "${LB[@]}" \
+      --out runs/lb/ft-home-vis-$home
+    $BIN/gea-leaderboard paired runs/lb/ft-home-vis-$home runs/lb/random-$home
+  done
+  $BIN/gea-leaderboard run --agent gea:runs/gea/ft-home-vis,temperature=1.0 --benchmarks home_pick --episodes 10 \
+    "${LB[@]}" --out runs/lb/ft-home-vis-t1-home_pick
+  $BIN/gea-leaderboard run --agent gea:runs/gea/ft-pick-vis --benchmarks home_pick --episodes 10 "${LB[@]}" \
+    --out runs/lb/ft-pick-vis-home_pick
+  $BIN/gea-leaderboard paired runs/lb/ft-pick-vis-home_pick runs/lb/random-home_pick
+  for agent in generalist-s11 ft-home-vis ft-pick-vis; do  # the six levels, then (ft-pick-vis) all 17
+    $BIN/gea-leaderboard run --agent gea:runs/gea/$agent --benchmarks babyai --tasks $SIX --episodes 100 "${LB[@]}" \
+      --out runs/lb/$agent-six
+  done
+  $BIN/gea-leaderboard paired runs/lb/ft-home-vis-six runs/lb/generalist-s11-six
+  $BIN/gea-leaderboard paired runs/lb/ft-pick-vis-six runs/lb/generalist-s11-six
+  $BIN/gea-leaderboard run --agent gea:runs/gea/ft-pick-vis --benchmarks babyai --episodes 100 "${LB[@]}" \
+    --out runs/lb/ft-pick-vis-six
+  for agent in generalist-s11 ft-pick-vis; do
+    $BIN/gea-leaderboard run --agent gea:runs/gea/$agent --benchmarks metaworld --episodes 5 --split test --workers 1 \
+      --batch-size 15 --video-episodes 0 --out runs/lb/$agent-mw
+  done
+  $BIN/gea-leaderboard paired runs/lb/ft-pick-vis-mw runs/lb/generalist-s11-mw
+  $BIN/gea-leaderboard run --agent gea:runs/gea/ft-pick-vis --benchmarks highway --tasks $HIGHWAY --episodes 20 \
+    "${LB[@]}" --out runs/lb/ft-pick-vis-highway
+  $BIN/gea-leaderboard run --agent gea:runs/gea/ft-pick-vis --benchmarks langr --episodes 20 "${LB[@]}" \
+    --out runs/lb/ft-pick-vis-langr
+fi
+
 if [[ $STAGE == long ]]; then
   $BIN/gea-sft --data runs/data/babyai-train-128 --val-data runs/data/babyai-heldout-128 "${COMMON[@]}" \
     --vision-stem conv --steps 40000 --lr 2e-3 --warmup-fraction 0.01 --val-every 500 --val-samples 256 \

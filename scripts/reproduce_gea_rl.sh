@@ -15,6 +15,11 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=.venv/bin
 STAGE=${1:-all}
+# GEA-Base of every run here (sessions 16-18) is session 11's gea:generalist; session 19 shipped a new one
+# (with HomePick), so the base is taken from git history, byte-identical to what those sessions ran.
+BASE=runs/gea/generalist-s11
+[[ -f $BASE/gea.json ]] || { mkdir -p $BASE && git archive f1ad7d5 gea_agent/checkpoints/gea-generalist \
+  | tar -x --strip-components=3 -C $BASE; }
 LEVELS=GoToLocalS8N7,GoToRedBlueBall,PickupDist,PickupLoc
 IDS="gea/BabyAI-GoToLocalS8N7-v0 gea/BabyAI-GoToRedBlueBall-v0 gea/BabyAI-PickupDist-v0 gea/BabyAI-PickupLoc-v0"
 RUN=runs/rl/s16-bigbatch
@@ -23,7 +28,7 @@ LB=(--benchmarks babyai --tasks $LEVELS --episodes 200 --split test --workers 1 
 # Not the paper's (its values are gea-rl's defaults): lr 4e-3 (the paper's 3e-4 moves this LoRA ~1e-4 KL an
 # update, docs/rl.md), value lr 1e-3 (a 256-wide MLP learning from scratch), no LoRA dropout (the rollout's
 # log-probs are then exactly the update's at its first step), LoRA r 16 on a 128-wide LM.
-RL=(--init generalist --env-ids $IDS --envs-per-task 16 --render-size 128 --lr 4e-3 --value-lr 1e-3 --lora-r 16
+RL=(--init $BASE --env-ids $IDS --envs-per-task 16 --render-size 128 --lr 4e-3 --value-lr 1e-3 --lora-r 16
     --lora-alpha 32 --lora-dropout 0 --value-hidden 256 --sft-data runs/data/babyai-train-128-5k
     runs/data/metaworld-train-128-5)
 
@@ -40,7 +45,7 @@ if [[ $STAGE == all || $STAGE == data ]]; then  # the joint SFT's stage-1 data (
 fi
 
 if [[ $STAGE == all || $STAGE == base ]]; then  # ~4 min each
-  evaluate gea:generalist base "GEA-Base (generalist)"
+  evaluate gea:$BASE base "GEA-Base (generalist)"
 fi
 
 if [[ $STAGE == all || $STAGE == online ]]; then  # ~4 min an update on one core beside another job
@@ -63,16 +68,16 @@ fi
 if [[ $STAGE == all || $STAGE == success ]]; then
   # GEA-Base samples (T=1) on the train split until 300 successes a level (failures kept, for IQL).
   $BIN/gea-collect --benchmark babyai --tasks ${LEVELS//,/ } --episodes 300 --render-size 128 --chunk-size 100 \
-    --expert gea:generalist,temperature=1 --keep-failures --out runs/data/s16-base-t1-rl-levels
-  $BIN/gea-sft --init generalist --data runs/data/s16-base-t1-rl-levels --steps 1500 --batch-size 16 --lr 2e-4 \
+    --expert gea:$BASE,temperature=1 --keep-failures --out runs/data/s16-base-t1-rl-levels
+  $BIN/gea-sft --init $BASE --data runs/data/s16-base-t1-rl-levels --steps 1500 --batch-size 16 --lr 2e-4 \
     --warmup-fraction 0.02 --log-every 250 --save-every 500 --val-every 100000 --out runs/gea/s16-success-sft
 fi
 
 if [[ $STAGE == all || $STAGE == iql ]]; then  # offline RL on the same attempts, successes and failures
-  $BIN/gea-iql --init generalist --data runs/data/s16-base-t1-rl-levels --out runs/rl/s16-iql --updates 2000 \
+  $BIN/gea-iql --init $BASE --data runs/data/s16-base-t1-rl-levels --out runs/rl/s16-iql --updates 2000 \
     --batch-size 16 --lora-r 16 --lora-alpha 32 --lora-dropout 0 --value-hidden 256 --save-every 250 --log-every 100
   # beta 300: BabyAI's Q - V is ~0.002, so at IQL's beta 3 every AWR weight is ~1 (behaviour cloning)
-  $BIN/gea-iql --init generalist --data runs/data/s16-base-t1-rl-levels --out runs/rl/s16-iql-beta300 --updates 2000 \
+  $BIN/gea-iql --init $BASE --data runs/data/s16-base-t1-rl-levels --out runs/rl/s16-iql-beta300 --updates 2000 \
     --batch-size 16 --lora-r 16 --lora-alpha 32 --lora-dropout 0 --value-hidden 256 --save-every 250 --log-every 100 \
     --beta 300
 fi
@@ -94,13 +99,13 @@ if [[ $STAGE == all || $STAGE == table ]]; then
 fi
 
 if [[ $STAGE == s17 ]]; then  # ~65 s an update on one core; the two runs side by side, then the fine-tunes
-  S17=(--init generalist --env-ids $IDS --envs-per-task 16 --render-size 128 --lr 2e-3 --value-lr 1e-3 --ent-coef 1e-2
+  S17=(--init $BASE --env-ids $IDS --envs-per-task 16 --render-size 128 --lr 2e-3 --value-lr 1e-3 --ent-coef 1e-2
        --critic-state step --lora-r 16 --lora-alpha 32 --lora-dropout 0 --value-hidden 256
        --sft-data runs/data/babyai-train-128-5k runs/data/metaworld-train-128-5)
   $BIN/gea-rl "${S17[@]}" --updates 60 --out runs/rl/s17-step-lr2e-3-ent1e-2
   $BIN/gea-rl "${S17[@]}" --temperature 0.25 --updates 40 --out runs/rl/s17-t025-step-lr2e-3
   for c in 3 1; do
-    $BIN/gea-sft --init generalist --init-context $c --data runs/data/babyai-train-128-5k \
+    $BIN/gea-sft --init $BASE --init-context $c --data runs/data/babyai-train-128-5k \
       runs/data/metaworld-train-128-5 --val-data runs/data/babyai-heldout-128 --weights babyai=2 --steps 2000 \
       --batch-size 16 --lr 2e-4 --warmup-fraction 0.02 --log-every 250 --save-every 500 --val-every 1000 \
       --out runs/gea/s17-ctx$c
@@ -127,7 +132,7 @@ if [[ $STAGE == s17 ]]; then  # ~65 s an update on one core; the two runs side b
   MW=$MW,peg-insert-side
   $BIN/gea-leaderboard run --agent gea:$A --benchmarks metaworld --tasks $MW --episodes 2 --split test --workers 1 \
     --batch-size 16 --video-episodes 0 --out runs/lb/s17-rl-mw
-  $BIN/gea-leaderboard run --agent gea:generalist --benchmarks metaworld --tasks $MW --episodes 2 --split test \
+  $BIN/gea-leaderboard run --agent gea:$BASE --benchmarks metaworld --tasks $MW --episodes 2 --split test \
     --workers 1 --batch-size 16 --video-episodes 0 --out runs/lb/s17-base-mw
   $BIN/gea-leaderboard paired runs/lb/s17-rl-mw runs/lb/s17-base-mw
 fi
@@ -136,7 +141,7 @@ if [[ $STAGE == s18 ]]; then  # ~70 s an update on one core each; the runs two a
   # s17's run A with the critic reading BabyAI's privileged state (its shortest path to the subgoal) and
   # BabyAI's potential-based progress reward (0.1 an action of that path), at the paper's GAE lambda 0.95
   # and at 0.3. The shorter diagnostic runs of docs/rl.md "Session 18" are these with the changes it names.
-  S18=(--init generalist --env-ids $IDS --envs-per-task 16 --render-size 128 --lr 2e-3 --value-lr 1e-3 --ent-coef 1e-2
+  S18=(--init $BASE --env-ids $IDS --envs-per-task 16 --render-size 128 --lr 2e-3 --value-lr 1e-3 --ent-coef 1e-2
        --critic-state privileged --env-options progress_reward=0.1 --lora-r 16 --lora-alpha 32 --lora-dropout 0
        --value-hidden 256 --sft-data runs/data/babyai-train-128-5k runs/data/metaworld-train-128-5)
   S18_UPDATES=${S18_UPDATES:-80}

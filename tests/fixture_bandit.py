@@ -13,8 +13,9 @@ from gea_envs.core import EmbodimentSpec, GEAEnv, SimStep
 
 BANDIT_ID = "gea-test/ColourBandit-v0"
 COLOURS = {"red": (255, 0, 0), "green": (0, 255, 0)}
-# gea:generalist says "pick up" on both frames (~0.92-0.97) and "done" on green ~0.08: it starts at about
-# half the reward, and only a policy that reads the colour earns all of it.
+# gea:generalist says "pick up" on both frames (0.95 on red, 1.00 on green; session 19's model) and "done"
+# on green 0.001: it earns the red frames' reward only (7 of the test seeds 1000-1019 are red: 0.33 of it),
+# and only a policy that reads the colour earns all of it.
 PAYS = {"red": "pick up", "green": "done"}
 
 

@@ -369,12 +369,14 @@ def test_the_shipped_babyai_model_sees_its_frames(make_env):
     assert successes >= 6  # measured 10/10 (session 6); the leaderboard's 20 test episodes: 90%
 
 
-def test_the_shipped_generalist_sees_in_babyai_acts_in_metaworld_and_plays_langr(tmp_path):
-    """gea:generalist (scripts/reproduce_gea_grounding.sh warm, dart, domains): gea:babyai given Meta-World's
-    tokenizer, trained on both, then on BabyAI, Meta-World, highway and LangR. On GoToObj (random: 5%) it
-    finds the object; on button-press-wall, which random never solves (docs/gea.md), it presses the
-    button; on LangR's new_scenes, where random solves none of 20, it opens and closes the cabinet
-    (measured 3 of the first 8 test episodes: 0, 6 and 7)."""
+def test_the_shipped_generalist_sees_in_babyai_acts_in_metaworld_and_home_and_plays_langr(tmp_path):
+    """gea:generalist (scripts/reproduce_gea_grounding.sh warm, dart, domains, home-visual): gea:babyai given
+    Meta-World's tokenizer, trained on both, then on BabyAI, Meta-World, highway and LangR, then with
+    HomePick's visual-servo episodes. On GoToObj (random: 5%) it finds the object; on button-press-wall,
+    which random never solves (docs/gea.md), it presses the button; on LangR's new_scenes, where random
+    solves none of 20, it opens and closes the cabinet (measured: 4 of the first 8 test episodes); on
+    HomePick's blue-key, where random picks it up in none of the 10 test episodes of the leaderboard
+    run, it does in 5 of the first 6 (GoToObj: 9 of 10, button-press-wall: 2 of 2)."""
     pytest.importorskip("metaworld", reason="needs the metaworld extra: pip install -e '.[metaworld]'")
     # Through the domain: it sets pyglet headless before miniworld loads pyglet.window.
     pytest.importorskip("gea_envs.domains.home.world", reason="needs the home extra: pip install -e '.[home]'")
@@ -392,3 +394,4 @@ def test_the_shipped_generalist_sees_in_babyai_acts_in_metaworld_and_plays_langr
     assert sum(successes("babyai", "GoToObj", 10)) >= 6  # the leaderboard's 100 test episodes: 98%
     assert sum(successes("metaworld", "button-press-wall", 2)) >= 1
     assert sum(successes("langr", "new_scenes", 8)) >= 2
+    assert sum(successes("home_pick", "blue-key", 6)) >= 3

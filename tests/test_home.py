@@ -381,3 +381,17 @@ def test_gea_collect_episodes_load_back_through_the_sft_loader_identical_to_a_re
         else:
             np.testing.assert_array_equal(ep.actions, want["actions"])
         np.testing.assert_allclose(ep.rewards, want["rewards"], rtol=1e-6)
+
+
+def test_the_shipped_generalists_tokenizer_carries_the_visual_servo_expert_on_home_pick():
+    """gea:generalist learned HomePick from VisualServoExpert's actions through its tokenizer: that expert,
+    its actions passed through encode -> decode, still picks the object up."""
+    pytest.importorskip("torch", reason="needs the agent extra: pip install -e '.[agent]'")
+    from gea_agent.checkpoints import resolve_checkpoint
+    from gea_agent.tokenizer import ActionTokenizer
+    from gea_agent.tokenizer.evaluate import closed_loop
+
+    tokenizer = ActionTokenizer.load(resolve_checkpoint("gea", "generalist") / "action_tokenizer")
+    result = closed_loop(tokenizer, "home_pick", ["red-ball", "blue-key"], episodes=2, split="test",
+                         expert="gea_envs.domains.home.expert:VisualServoExpert")
+    assert result["raw"]["success_rate"] == 1.0 and result["tokenized"]["success_rate"] == 1.0, result

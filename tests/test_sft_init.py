@@ -188,8 +188,9 @@ def test_init_without_an_action_tokenizer_can_be_given_one_for_a_continuous_doma
 
 
 def test_init_takes_a_tokenizer_that_extends_its_own_and_refuses_one_that_changes_its_codes(tmp_path):
-    # gea:generalist has Meta-World's tokenizer; a new continuous domain joins through its statistics
-    # alone (python -m gea_agent.tokenizer.extend), so every Meta-World action keeps its tokens.
+    # gea:generalist has Meta-World's tokenizer (and HomePick's statistics over it); a new continuous domain
+    # joins through its statistics alone (python -m gea_agent.tokenizer.extend), so every Meta-World action
+    # keeps its tokens.
     from gea_agent.mllm.sft import load_init, with_init_settings
     from gea_agent.tokenizer import ActionTokenizer
     from gea_agent.tokenizer.extend import main as extend
@@ -200,14 +201,16 @@ def test_init_takes_a_tokenizer_that_extends_its_own_and_refuses_one_that_change
                    "--out", str(tmp_path / "tok")]) == 0
     settings = config(other, tmp_path / "run", init="generalist", action_tokenizer=str(tmp_path / "tok"), steps=2)
     base = GEAModel.load(base_dir)
+    assert "metaworld" in base.action_tokenizer.stats and "reacher3d" not in base.action_tokenizer.stats
+    extended = sorted([*base.action_tokenizer.stats, "reacher3d"])
     warm = load_init(with_init_settings(settings), open_sources(settings.data))
-    assert sorted(warm.action_tokenizer.stats) == ["metaworld", "reacher3d"]
+    assert sorted(warm.action_tokenizer.stats) == extended
     assert warm.action_tokenizer.vocab_range == base.action_tokenizer.vocab_range
     moves = np.random.default_rng(0).uniform(-1, 1, (64, 4)).astype(np.float32)
     assert np.array_equal(warm.action_tokenizer.token_ids(warm.action_tokenizer.encode(moves, "metaworld")),
                           base.action_tokenizer.token_ids(base.action_tokenizer.encode(moves, "metaworld")))
     tuned = GEAModel.load(train(settings, log=lambda *a: None))
-    assert sorted(tuned.action_tokenizer.stats) == ["metaworld", "reacher3d"]
+    assert sorted(tuned.action_tokenizer.stats) == extended
 
     nudged = ActionTokenizer.load(tmp_path / "tok")
     with torch.no_grad():

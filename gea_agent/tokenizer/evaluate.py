@@ -31,11 +31,17 @@ class TokenizedExpert:
 
 
 def closed_loop(tokenizer: ActionTokenizer, benchmark: str, tasks: Sequence[str], episodes: int, split: str = "test",
-                seed: int = 0, render_size: int = 32, dataset: str | None = None, log: Any = None) -> dict[str, Any]:
-    """Success of the raw and of the tokenized expert on the same episodes, per task and overall."""
+                seed: int = 0, render_size: int = 32, dataset: str | None = None, log: Any = None,
+                expert: str = "expert") -> dict[str, Any]:
+    """Success of the raw and of the tokenized expert on the same episodes, per task and overall.
+
+    ``expert`` is ``gea-collect --expert``'s: ``"expert"`` (the domain's scripted expert) or
+    ``"module:callable"`` (e.g. ``gea_envs.domains.home.expert:VisualServoExpert``), so the check
+    runs on the expert whose data the tokenizer will carry."""
     import gymnasium as gym
 
     import gea_envs
+    from gea_agent.data.collect import make_expert_for
     from gea_api.seeding import episode_seed
 
     bench = gea_envs.benchmark_config(benchmark)
@@ -45,16 +51,16 @@ def closed_loop(tokenizer: ActionTokenizer, benchmark: str, tasks: Sequence[str]
         try:
             spec = gea_envs.spec_of(env)
             for mode in ("raw", "tokenized"):
-                expert = gea_envs.make_expert(env)
+                policy = make_expert_for(env, expert)
                 if mode == "tokenized":
-                    expert = TokenizedExpert(expert, tokenizer, dataset or tokenizer.dataset_key(spec), spec.action_dim)
+                    policy = TokenizedExpert(policy, tokenizer, dataset or tokenizer.dataset_key(spec), spec.action_dim)
                 outcomes = []
                 for index in range(episodes):
                     start = time.perf_counter()
                     obs, _ = env.reset(seed=episode_seed(seed, benchmark, task, index))
                     done, steps, info = False, 0, {"success": False}
                     while not done:
-                        obs, _, terminated, truncated, info = env.step(expert.act(obs))
+                        obs, _, terminated, truncated, info = env.step(policy.act(obs))
                         steps += 1
                         done = terminated or truncated
                     outcomes.append(dict(success=bool(info["success"]), steps=steps,
