@@ -11,6 +11,22 @@ export MUJOCO_GL=${MUJOCO_GL:-egl}
 STAGE=${1:-all}
 SIX=GoToRedBallGrey,GoToRedBall,GoToObj,GoToLocalS8N7,OpenDoorColor,PickupLoc
 
+replay_data() {  # the generalist's domains, smaller than session 11's sets (sessions 15 and 19)
+  local highway=highway-fast,merge,roundabout,intersection
+  $BIN/gea-collect --benchmark babyai --split train --episodes 300 --render-size 128 --workers 1 --chunk-size 100 \
+    --out runs/data/babyai-train-128-5k --quiet
+  $BIN/gea-collect --benchmark babyai --split train --episodes 25 --seed 1 --render-size 128 --workers 1 \
+    --chunk-size 50 --out runs/data/babyai-heldout-128 --quiet
+  $BIN/gea-collect --benchmark langr --tasks train --episodes 1500 --workers 1 --chunk-size 100 \
+    --out runs/data/langr-train-128-1500 --quiet
+  $BIN/gea-collect --benchmark langr --tasks train --episodes 100 --seed 1 --workers 1 --chunk-size 100 \
+    --out runs/data/langr-heldout-128 --quiet
+  $BIN/gea-collect --benchmark metaworld --split train --episodes 5 --render-size 128 --workers 1 \
+    --out runs/data/metaworld-train-128-5 --quiet
+  $BIN/gea-collect --benchmark highway --tasks ${highway//,/ } --episodes 25 --render-size 128 --workers 1 \
+    --chunk-size 25 --out runs/data/highway-train-128-25 --quiet
+}
+
 if [[ $STAGE == all || $STAGE == data ]]; then  # 4 min 15 s for 6,800 episodes (71k steps) on one core
   $BIN/gea-collect --benchmark babyai --split train --episodes 400 --render-size 128 --workers 1 --chunk-size 50 \
     --out runs/data/babyai-train-128 --quiet
@@ -212,18 +228,7 @@ if [[ $STAGE == home ]]; then  # session 15: Home (HomePick / HomePlace / HomeNa
       --chunk-size 25 --out runs/data/$home-heldout-128 --quiet
   done
   # Replay of the domains it knows, smaller than session 11's sets (30 min of one core in all).
-  $BIN/gea-collect --benchmark babyai --split train --episodes 300 --render-size 128 --workers 1 --chunk-size 100 \
-    --out runs/data/babyai-train-128-5k --quiet
-  $BIN/gea-collect --benchmark babyai --split train --episodes 25 --seed 1 --render-size 128 --workers 1 \
-    --chunk-size 50 --out runs/data/babyai-heldout-128 --quiet
-  $BIN/gea-collect --benchmark langr --tasks train --episodes 1500 --workers 1 --chunk-size 100 \
-    --out runs/data/langr-train-128-1500 --quiet
-  $BIN/gea-collect --benchmark langr --tasks train --episodes 100 --seed 1 --workers 1 --chunk-size 100 \
-    --out runs/data/langr-heldout-128 --quiet
-  $BIN/gea-collect --benchmark metaworld --split train --episodes 5 --render-size 128 --workers 1 \
-    --out runs/data/metaworld-train-128-5 --quiet
-  $BIN/gea-collect --benchmark highway --tasks ${HIGHWAY//,/ } --episodes 25 --render-size 128 --workers 1 \
-    --chunk-size 25 --out runs/data/highway-train-128-25 --quiet
+  replay_data
   # Home joins through its normalisers alone: the generalist's Meta-World codebooks, every code unchanged,
   # over Home's declared action range [-1, 1] (min/max would put Place's "hold" next to its release).
   TOK=runs/tokenizer/generalist-home
@@ -310,21 +315,10 @@ if [[ $STAGE == home-visual ]]; then  # session 19: Home data from VisualServoEx
     $BIN/gea-collect --benchmark $home --split train --episodes 2 --seed 1 --render-size 128 --workers 1 \
       --chunk-size 25 --expert $VIS --out runs/data/$home-heldout-128-vis --quiet
   done
-  # Replay of the domains the generalist knows (about 15 min of one core in all).
-  $BIN/gea-collect --benchmark babyai --split train --episodes 300 --render-size 128 --workers 1 --chunk-size 100 \
-    --out runs/data/babyai-train-128-5k --quiet
+  # Replay of the domains the generalist knows (about 15 min of one core in all), BabyAI also at 1,000 a level.
+  replay_data
   $BIN/gea-collect --benchmark babyai --split train --episodes 1000 --render-size 128 --workers 1 --chunk-size 100 \
     --out runs/data/babyai-train-128-17k --quiet
-  $BIN/gea-collect --benchmark babyai --split train --episodes 25 --seed 1 --render-size 128 --workers 1 \
-    --chunk-size 50 --out runs/data/babyai-heldout-128 --quiet
-  $BIN/gea-collect --benchmark langr --tasks train --episodes 1500 --workers 1 --chunk-size 100 \
-    --out runs/data/langr-train-128-1500 --quiet
-  $BIN/gea-collect --benchmark langr --tasks train --episodes 100 --seed 1 --workers 1 --chunk-size 100 \
-    --out runs/data/langr-heldout-128 --quiet
-  $BIN/gea-collect --benchmark metaworld --split train --episodes 5 --render-size 128 --workers 1 \
-    --out runs/data/metaworld-train-128-5 --quiet
-  $BIN/gea-collect --benchmark highway --tasks ${HIGHWAY//,/ } --episodes 25 --render-size 128 --workers 1 \
-    --chunk-size 25 --out runs/data/highway-train-128-25 --quiet
   # The BC CNN on HomePick: planner vs visual-servo labels, more updates, DART (3 min each at 1,500 updates).
   $BIN/gea-leaderboard run --agent random --benchmarks home_pick --episodes 10 "${LB[@]}" --out runs/lb/random-home_pick
   for run in home_pick-train-128-250:bc250 home_pick-train-128-vis250:bcvis250 home_pick-train-128-vis250-dart:bcvis250dart; do
@@ -372,6 +366,9 @@ if [[ $STAGE == home-visual ]]; then  # session 19: Home data from VisualServoEx
   $BIN/gea-leaderboard run --agent gea:runs/gea/ft-pick-vis --benchmarks home_pick --episodes 10 "${LB[@]}" \
     --out runs/lb/ft-pick-vis-home_pick
   $BIN/gea-leaderboard paired runs/lb/ft-pick-vis-home_pick runs/lb/random-home_pick
+  $BIN/gea-leaderboard run --agent gea:runs/gea/ft-pick-vis,temperature=1.0 --benchmarks home_pick --episodes 10 \
+    "${LB[@]}" --out runs/lb/generalist-t1-home_pick
+  $BIN/gea-leaderboard paired runs/lb/generalist-t1-home_pick runs/lb/ft-pick-vis-home_pick
   for agent in generalist-s11 ft-home-vis ft-pick-vis; do  # the six levels, then (ft-pick-vis) all 17
     $BIN/gea-leaderboard run --agent gea:runs/gea/$agent --benchmarks babyai --tasks $SIX --episodes 100 "${LB[@]}" \
       --out runs/lb/$agent-six
