@@ -369,6 +369,22 @@ if [[ $STAGE == home-visual ]]; then  # session 19: Home data from VisualServoEx
   $BIN/gea-leaderboard run --agent gea:runs/gea/ft-pick-vis,temperature=1.0 --benchmarks home_pick --episodes 10 \
     "${LB[@]}" --out runs/lb/generalist-t1-home_pick
   $BIN/gea-leaderboard paired runs/lb/generalist-t1-home_pick runs/lb/ft-pick-vis-home_pick
+  for run in place:vis100 nav:vis50; do  # the CNN on HomePlace / HomeNav
+    $BIN/gea-bc --data runs/data/home_${run%%:*}-train-128-${run#*:} --val-data runs/data/home_${run%%:*}-heldout-128-vis \
+      "${BC[@]}" --out runs/bc/home_${run%%:*}-${run#*:}
+    $BIN/gea-leaderboard run --agent bc:runs/bc/home_${run%%:*}-${run#*:} --benchmarks home_${run%%:*} --episodes 10 \
+      "${LB[@]}" --out runs/lb/bc${run#*:}-home_${run%%:*}
+    $BIN/gea-leaderboard paired runs/lb/bc${run#*:}-home_${run%%:*} runs/lb/random-home_${run%%:*}
+  done
+  $BIN/gea-collect --benchmark metaworld --split train --episodes 2 --seed 1 --render-size 128 --workers 1 \
+    --out runs/data/metaworld-heldout-128 --quiet
+  $BIN/gea-collect --benchmark highway --tasks ${HIGHWAY//,/ } --episodes 5 --seed 1 --render-size 128 --workers 1 \
+    --chunk-size 25 --out runs/data/highway-heldout-128 --quiet
+  for ckpt in gea_agent/checkpoints/gea-generalist $START; do
+    $BIN/python benchmarks/gea_grounding.py --checkpoint $ckpt --data runs/data/babyai-heldout-128 \
+      runs/data/langr-heldout-128 runs/data/home_pick-heldout-128-vis runs/data/metaworld-heldout-128 \
+      runs/data/highway-heldout-128 --samples 300
+  done
   for agent in generalist-s11 ft-home-vis ft-pick-vis; do  # the six levels, then (ft-pick-vis) all 17
     $BIN/gea-leaderboard run --agent gea:runs/gea/$agent --benchmarks babyai --tasks $SIX --episodes 100 "${LB[@]}" \
       --out runs/lb/$agent-six
