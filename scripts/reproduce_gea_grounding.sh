@@ -380,6 +380,17 @@ if [[ $STAGE == home-visual ]]; then  # session 19: Home data from VisualServoEx
     --out runs/data/metaworld-heldout-128 --quiet
   $BIN/gea-collect --benchmark highway --tasks ${HIGHWAY//,/ } --episodes 5 --seed 1 --render-size 128 --workers 1 \
     --chunk-size 25 --out runs/data/highway-heldout-128 --quiet
+  # Does HomePlace's budget matter? From the shipped model, HomePlace at half the spans (not shipped).
+  $BIN/python -m gea_agent.tokenizer.extend --declared-range --tokenizer runs/gea/ft-pick-vis/action_tokenizer \
+    --data runs/data/home_place-train-128-vis100 --out runs/tokenizer/generalist-pick-place-vis
+  $BIN/gea-sft --init runs/gea/ft-pick-vis --action-tokenizer runs/tokenizer/generalist-pick-place-vis \
+    --data runs/data/babyai-train-128-17k runs/data/home_pick-train-128-vis250 runs/data/home_place-train-128-vis100 \
+    --val-data runs/data/home_place-heldout-128-vis --weights babyai=1,home_pick=1,home_place=2 --steps 3000 \
+    --batch-size 16 --lr 2e-4 --warmup-fraction 0.02 --log-every 250 --save-every 1000 --val-every 1000 \
+    --out runs/gea/ft-place-diag
+  $BIN/gea-leaderboard run --agent gea:runs/gea/ft-place-diag --benchmarks home_place --episodes 10 "${LB[@]}" \
+    --out runs/lb/ft-place-diag-home_place
+  $BIN/gea-leaderboard paired runs/lb/ft-place-diag-home_place runs/lb/random-home_place
   for ckpt in gea_agent/checkpoints/gea-generalist $START; do
     $BIN/python benchmarks/gea_grounding.py --checkpoint $ckpt --data runs/data/babyai-heldout-128 \
       runs/data/langr-heldout-128 runs/data/home_pick-heldout-128-vis runs/data/metaworld-heldout-128 \
