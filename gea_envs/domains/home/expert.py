@@ -130,8 +130,8 @@ class VisualServoExpert(HomeExpert):
        is on the far side of its own receptacle, or round a corner; kept until it acts) or after a full
        turn without seeing the target (another room: HomeNav).
 
-    Its episodes are longer than :class:`HomeExpert`'s (the search), and still succeed (``benchmarks/home_experts.py
-    --expert visual``). Collect with ``gea-collect --expert gea_envs.domains.home.expert:VisualServoExpert``.
+    It succeeds as often as :class:`HomeExpert` (``benchmarks/home_experts.py --expert visual``), in fewer steps
+    on HomePick (it acts from the straight-line distance it sees) and more on HomePlace / HomeNav (the search). Collect with ``gea-collect --expert gea_envs.domains.home.expert:VisualServoExpert``.
     """
 
     def __init__(self, env: Any):
