@@ -131,7 +131,8 @@ class VisualServoExpert(HomeExpert):
        turn without seeing the target (another room: HomeNav).
 
     It succeeds as often as :class:`HomeExpert` (``benchmarks/home_experts.py --expert visual``), in fewer steps
-    on HomePick (it acts from the straight-line distance it sees) and more on HomePlace / HomeNav (the search). Collect with ``gea-collect --expert gea_envs.domains.home.expert:VisualServoExpert``.
+    on HomePick (it acts from the straight-line distance it sees) and more on HomePlace / HomeNav (the search).
+    Collect with ``gea-collect --expert gea_envs.domains.home.expert:VisualServoExpert``.
     """
 
     def __init__(self, env: Any):
