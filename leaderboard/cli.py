@@ -1,4 +1,4 @@
-"""``gea-leaderboard``: run / ls / validate / table / compare / paired / step-accuracy.
+"""``gea-leaderboard``: run / ls / validate / table / compare / paired / ends / step-accuracy.
 
 Examples::
 
@@ -8,6 +8,7 @@ Examples::
     gea-leaderboard table runs/smoke-expert
     gea-leaderboard compare runs/smoke-expert runs/smoke-random --out runs/compare
     gea-leaderboard paired runs/smoke-expert runs/smoke-random --tasks GoToRedBall,reach
+    gea-leaderboard ends runs/random
     gea-leaderboard step-accuracy --agent random --dataset data/miniwob-test --out runs/miniwob-steps-random
 """
 
@@ -91,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     paired.add_argument("--reps", type=_positive_int, default=5000, help="bootstrap resamples")
     paired.add_argument("--seed", type=_non_negative_int, default=0, help="bootstrap seed")
 
+    ends = commands.add_parser("ends", help="how each run's episodes ended: success, time limit, or the failure "
+                               "the env names (Home: wrong_pick, collisions, ...)")
+    ends.add_argument("runs", type=Path, nargs="+")
     steps = commands.add_parser("step-accuracy", help="offline per-step accuracy against recorded UI trajectories "
                                 "(the paper's AndroidControl metric)")
     steps.add_argument("--agent", required=True, help="expert | random | module.path:Factory | ...")

@@ -250,8 +250,19 @@ def command_paired(args: argparse.Namespace) -> int:
     return 0
 
 
+def command_ends(args: argparse.Namespace) -> int:
+    from leaderboard.ends import ends_report
+
+    for run in args.runs:
+        if not run.is_dir():
+            raise ResultsFileError(f"{run}: no such run directory")
+        print(ends_report(run) + "\n")
+    return 0
+
+
 COMMANDS = {"run": command_run, "ls": command_ls, "validate": command_validate, "table": command_table,
-            "compare": command_compare, "paired": command_paired, "step-accuracy": command_step_accuracy}
+            "compare": command_compare, "paired": command_paired, "ends": command_ends,
+            "step-accuracy": command_step_accuracy}
 
 
 def dispatch(args: argparse.Namespace) -> int:

@@ -56,6 +56,10 @@ class EpisodeRecord:
     attempts: int = 1
     error: str | None = None
     video: str | None = None
+    # How an "ok" episode ended: "success", "time_limit" (truncated), the env's ``info["failure"]``
+    # where it names one (Home: "wrong_pick", "collisions", ...), else "terminated". None: an error,
+    # or a record written before this field existed.
+    end: str | None = None
 
     @property
     def key(self) -> EpisodeKey:

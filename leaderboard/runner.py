@@ -174,6 +174,7 @@ class ChunkRunner:
                         sim_seed=state["env"].unwrapped.sim_seed, instruction=obs["instruction"],
                         attempts=item.attempts,
                         video=self._save_video(item, state["frames"]),
+                        end=episode_end(success, truncated, info),
                     )
                     yield ("record", asdict(record))
 
@@ -193,6 +194,17 @@ class ChunkRunner:
 
     def close(self) -> None:
         self._envs.close()
+
+
+def episode_end(success: bool, truncated: bool, info: dict[str, Any]) -> str:
+    """Why an episode stopped, for the record's ``end``: a success, the time limit, the failure the
+    env names in ``info["failure"]`` (Home's wrong pick or collisions), or any other termination."""
+    if success:
+        return "success"
+    failure = info.get("failure")
+    if isinstance(failure, str) and failure:
+        return failure
+    return "time_limit" if truncated else "terminated"
 
 
 def _close_envs(envs: list[gym.Env]) -> None:

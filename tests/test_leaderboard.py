@@ -420,3 +420,50 @@ def test_validate_reports_a_malformed_benchmarks_file(tmp_path, capsys, monkeypa
     bad.write_text("version: 1\nbenchmarks:\n  babyai:\n    name: BabyAI\n")
     assert run("--benchmarks-file", str(bad), "validate") == 2
     assert "benchmarks.babyai: missing required key" in capsys.readouterr().err
+
+
+# -- how episodes end --------------------------------------------------------------------------
+def test_episode_end_names_success_the_time_limit_and_the_envs_failure():
+    from leaderboard.runner import episode_end
+
+    assert episode_end(True, False, {"failure": None}) == "success"
+    assert episode_end(False, True, {}) == "time_limit"
+    assert episode_end(False, False, {"failure": "wrong_pick"}) == "wrong_pick"
+    assert episode_end(False, False, {}) == "terminated"
+
+
+def test_records_say_how_episodes_ended_and_ends_counts_them(tmp_path, capsys):
+    out = tmp_path / "ends"
+    # BabyAI cut at 2 steps: a random agent times out unless it succeeds at once; HomePlace: a random
+    # release (grasp < -0.5 a quarter of the time) drops the held object within a few steps.
+    assert run("run", "--agent", "random", "--benchmarks", "babyai", "--tasks", "GoToRedBall", "--episodes", "6",
+               "--max-steps", "2", "--split", "test", "--out", str(out / "babyai"), "--no-progress",
+               "--video-episodes", "0") == 0
+    assert run("run", "--agent", "random", "--benchmarks", "home_place", "--tasks", "tv-stand", "--episodes", "3",
+               "--max-steps", "40", "--split", "test", "--out", str(out / "home"), "--no-progress",
+               "--video-episodes", "0") == 0
+    babyai = read_records(out / "babyai" / "episodes.jsonl")
+    assert [r.end for r in babyai] == ["success" if r.success else "time_limit" for r in babyai]
+    assert any(r.end == "time_limit" for r in babyai)
+    home = read_records(out / "home" / "episodes.jsonl")
+    assert {r.end for r in home} <= {"success", "time_limit", "dropped", "wrong_receptacle", "collisions"}
+    assert any(r.end in ("dropped", "wrong_receptacle") for r in home), [r.end for r in home]
+    for r in home:  # an episode the env ended early is shorter than the limit
+        assert (r.length == 40) == (r.end == "time_limit")
+    capsys.readouterr()
+    assert run("ends", str(out / "babyai"), str(out / "home")) == 0
+    printed = capsys.readouterr().out
+    n = sum(r.end == "time_limit" for r in babyai)
+    assert f"- **babyai** (6 episodes): time_limit {n} ({100 * n / 6:.1f}%, 2.0 steps)" in printed
+    assert "- **home_place** (3 episodes): " in printed
+
+
+def test_records_from_before_the_end_field_count_as_unrecorded(tmp_path, capsys):
+    from leaderboard.ends import ends_report
+
+    line = {"benchmark": "babyai", "task": "GoToRedBall", "split": "test", "episode": 0, "seed": 1, "status": "ok",
+            "success": False, "return": 0.0, "length": 64, "normalized_score": 0.0, "invalid_actions": 0,
+            "wall_time_s": 0.1, "sim_seed": 1, "instruction": "go to the red ball", "attempts": 1, "error": None,
+            "video": None}
+    (tmp_path / "episodes.jsonl").write_text(json.dumps(line) + "\n")
+    assert "unrecorded 1 (100.0%, 64.0 steps)" in ends_report(tmp_path)
