@@ -32,9 +32,9 @@ lint:
 demo:
 	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent expert --suite smoke --out runs/smoke-expert
 	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent random --suite smoke --out runs/smoke-random
-	# The embedded GEA generalist (gea:generalist) was trained on BabyAI, Meta-World, highway, LangR and HomePick; on
-	# the smoke suite's HomePlace/HomeNav tasks it has no data (no action statistics): those episodes are errors.
-	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent gea:generalist --label "GEA (BabyAI, Meta-World, highway, LangR, HomePick)" \
+	# The embedded GEA generalist (gea:generalist) was trained on BabyAI, Meta-World, highway, LangR and the three
+	# Home benchmarks (HomePick, HomePlace, HomeNav): every domain of the smoke suite.
+	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent gea:generalist --label "GEA (BabyAI, Meta-World, highway, LangR, Home)" \
 		--suite smoke --batch-size 2 --out runs/smoke-gea
 	# The SB3 specialist knows one level only (gea_agent/checkpoints/sb3-babyai-GoToRedBallNoDists-ppo).
 	$(VENV)/bin/gea-leaderboard run --agent sb3:babyai-GoToRedBallNoDists-ppo,sample --label "PPO (SB3)" \

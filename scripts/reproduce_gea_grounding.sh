@@ -415,6 +415,40 @@ if [[ $STAGE == home-visual ]]; then  # session 19: Home data from VisualServoEx
     --out runs/lb/ft-pick-vis-langr
 fi
 
+if [[ $STAGE == home-all ]]; then  # session 20: HomePlace and HomeNav join the generalist (shipped); needs home-visual
+  S19=runs/gea/generalist-s19  # session 19's gea:generalist (= its runs/gea/ft-pick-vis), the start
+  [[ -f $S19/gea.json ]] || { mkdir -p $S19 && git archive f8f5045 gea_agent/checkpoints/gea-generalist \
+    | tar -x --strip-components=3 -C $S19; }
+  LB=(--split test --workers 1 --batch-size 10 --video-episodes 0)
+  $BIN/python -m gea_agent.tokenizer.extend --declared-range --tokenizer $S19/action_tokenizer \
+    --data runs/data/home_place-train-128-vis100 runs/data/home_nav-train-128-vis50 --out runs/tokenizer/generalist-home2-vis
+  # 12,000 x 16 spans (66 min on one core beside a gea-rl run): HomePlace at 0.29 of the spans, ~5 passes
+  # over its 10,797 steps (session 19's ft-place-diag: ~2.2; the CNN's 62.0: ~9).
+  $BIN/gea-sft --init $S19 --action-tokenizer runs/tokenizer/generalist-home2-vis --data runs/data/babyai-train-128-17k \
+    runs/data/metaworld-train-128-5 runs/data/highway-train-128-25 runs/data/langr-train-128-1500 \
+    runs/data/home_pick-train-128-vis250 runs/data/home_place-train-128-vis100 runs/data/home_nav-train-128-vis50 \
+    --val-data runs/data/babyai-heldout-128 runs/data/home_place-heldout-128-vis runs/data/home_nav-heldout-128-vis \
+    --weights babyai=3,metaworld=1.5,highway=0.5,langr=0.5,home_pick=1.5,home_place=3,home_nav=0.5 --steps 12000 \
+    --batch-size 16 --lr 2e-4 --warmup-fraction 0.02 --log-every 250 --save-every 1000 --val-every 2000 \
+    --out runs/gea/ft-home2
+  A=gea:runs/gea/ft-home2
+  for home in home_place home_nav home_pick; do
+    $BIN/gea-leaderboard run --agent $A --benchmarks $home --episodes 10 "${LB[@]}" --out runs/lb/ft-home2-$home
+    $BIN/gea-leaderboard ends runs/lb/ft-home2-$home
+  done
+  $BIN/gea-leaderboard paired runs/lb/ft-home2-home_place runs/lb/random-home_place
+  $BIN/gea-leaderboard paired runs/lb/ft-home2-home_nav runs/lb/random-home_nav
+  $BIN/gea-leaderboard paired runs/lb/ft-home2-home_pick runs/lb/ft-pick-vis-home_pick
+  $BIN/gea-leaderboard run --agent $A --benchmarks babyai --tasks $SIX --episodes 100 "${LB[@]}" --out runs/lb/ft-home2-six
+  $BIN/gea-leaderboard paired runs/lb/ft-home2-six runs/lb/ft-pick-vis-six
+  $BIN/gea-leaderboard run --agent $A --benchmarks highway --tasks highway-fast,merge,roundabout,intersection \
+    --episodes 20 "${LB[@]}" --out runs/lb/ft-home2-highway
+  $BIN/gea-leaderboard run --agent $A --benchmarks langr --episodes 20 "${LB[@]}" --out runs/lb/ft-home2-langr
+  $BIN/gea-leaderboard run --agent $A --benchmarks metaworld --episodes 5 --split test --workers 1 --batch-size 15 \
+    --video-episodes 0 --out runs/lb/ft-home2-mw
+  for b in highway langr mw; do $BIN/gea-leaderboard paired runs/lb/ft-home2-$b runs/lb/ft-pick-vis-$b; done
+fi
+
 if [[ $STAGE == long ]]; then
   $BIN/gea-sft --data runs/data/babyai-train-128 --val-data runs/data/babyai-heldout-128 "${COMMON[@]}" \
     --vision-stem conv --steps 40000 --lr 2e-3 --warmup-fraction 0.01 --val-every 500 --val-samples 256 \

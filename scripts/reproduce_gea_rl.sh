@@ -6,11 +6,14 @@
 # test episodes a level.
 # Every step resumes if interrupted (gea-rl from train_state/, gea-collect and gea-sft from their
 # directories, gea-leaderboard from its episodes.jsonl).
-#   bash scripts/reproduce_gea_rl.sh [data|base|online|snapshot N|success|iql|evals|table|all|s17|s18]
+#   bash scripts/reproduce_gea_rl.sh [data|base|online|snapshot N|success|iql|evals|table|all|s17|s18|s20]
 # s17 (not in all): session 17's runs (docs/rl.md "Session 17"): the step critic, PPO at T=0.25 and the
 # context-3 base, each on the same test episodes; it needs the data and base stages.
 # s18 (not in all): session 18's runs (docs/rl.md "Session 18"): s17's run A with a privileged critic and
 # BabyAI's progress reward, at GAE lambda 0.95 and 0.3; it needs the data and base stages.
+# s20 (not in all): session 20's run on HomePick (docs/rl.md "Session 20"): PPO + 0.1 SFT from session 19's
+# generalist on all 20 objects' train split, then the test split greedy and sampled; it needs the HomePick
+# data of scripts/reproduce_gea_grounding.sh home-visual.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=.venv/bin
@@ -157,4 +160,27 @@ if [[ $STAGE == s18 ]]; then  # ~70 s an update on one core each; the runs two a
     $BIN/gea-leaderboard paired runs/lb/s18-$arm-greedy runs/lb/s16-base-greedy
     $BIN/gea-leaderboard paired runs/lb/s18-$arm-t1 runs/lb/s16-base-t1
   done
+fi
+
+if [[ $STAGE == s20 ]]; then  # ~60 s an update of 5,120 samples on one core beside another job
+  # HomePick, the paper's E_PPO task, from session 19's gea:generalist (the first base that beats random
+  # there), with Home's privileged critic state and its dense Habitat-style reward.
+  BASE19=runs/gea/generalist-s19
+  [[ -f $BASE19/gea.json ]] || { mkdir -p $BASE19 && git archive f8f5045 gea_agent/checkpoints/gea-generalist \
+    | tar -x --strip-components=3 -C $BASE19; }
+  PICK=$($BIN/python -c "import yaml; print(' '.join('gea/HomePick-' + t + '-v0' for t in \
+    yaml.safe_load(open('benchmarks.yaml'))['benchmarks']['home_pick']['tasks']))")
+  $BIN/gea-rl --init $BASE19 --out runs/rl/s20-pick --env-ids $PICK --envs-per-task 2 --render-size 128 \
+    --updates 60 --lr 2e-3 --value-lr 1e-3 --ent-coef 1e-3 --critic-state privileged --lora-r 16 --lora-alpha 32 \
+    --lora-dropout 0 --value-hidden 256 \
+    --sft-data runs/data/home_pick-train-128-vis250 runs/data/babyai-train-128-5k runs/data/metaworld-train-128-5
+  PICK_LB=(--benchmarks home_pick --episodes 10 --split test --workers 1 --batch-size 10 --video-episodes 0)
+  for arm in runs/rl/s20-pick/model:s20-rl-pick $BASE19:s20-base-pick; do
+    $BIN/gea-leaderboard run --agent gea:${arm%%:*} "${PICK_LB[@]}" --out runs/lb/${arm#*:}-greedy
+    $BIN/gea-leaderboard run --agent gea:${arm%%:*},temperature=1.0 "${PICK_LB[@]}" --out runs/lb/${arm#*:}-t1
+  done
+  $BIN/gea-leaderboard paired runs/lb/s20-rl-pick-greedy runs/lb/s20-base-pick-greedy
+  $BIN/gea-leaderboard paired runs/lb/s20-rl-pick-t1 runs/lb/s20-base-pick-t1
+  $BIN/gea-leaderboard ends runs/lb/s20-rl-pick-greedy runs/lb/s20-base-pick-greedy runs/lb/s20-rl-pick-t1 \
+    runs/lb/s20-base-pick-t1
 fi

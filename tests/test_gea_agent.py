@@ -370,13 +370,13 @@ def test_the_shipped_babyai_model_sees_its_frames(make_env):
 
 
 def test_the_shipped_generalist_sees_in_babyai_acts_in_metaworld_and_home_and_plays_langr(tmp_path):
-    """gea:generalist (scripts/reproduce_gea_grounding.sh warm, dart, domains, home-visual): gea:babyai given
-    Meta-World's tokenizer, trained on both, then on BabyAI, Meta-World, highway and LangR, then with
-    HomePick's visual-servo episodes. On GoToObj (random: 5%) it finds the object; on button-press-wall,
-    which random never solves (docs/gea.md), it presses the button; on LangR's new_scenes, where random
-    solves none of 20, it opens and closes the cabinet (measured: 4 of the first 8 test episodes); on
-    HomePick's blue-key, where random picks it up in none of the 10 test episodes of the leaderboard
-    run, it does in 5 of the first 6 (GoToObj: 9 of 10, button-press-wall: 2 of 2)."""
+    """gea:generalist (scripts/reproduce_gea_grounding.sh warm, dart, domains, home-visual, home-all): gea:babyai
+    given Meta-World's tokenizer, trained on both, then on BabyAI, Meta-World, highway and LangR, then with
+    HomePick's visual-servo episodes, then with HomePlace's and HomeNav's. On GoToObj (random: 5%) it finds the
+    object; on button-press-wall, which random never solves (docs/gea.md), it presses the button; on LangR's
+    new_scenes, where random solves none of 20, it opens and closes the cabinet; on HomePick's blue-key, where
+    random picks it up in none of the 10 test episodes of the leaderboard run, it does in most of the first 6;
+    on HomePlace's table, where random places in none of 10, it places in 4 of the first 6 (session 20's model)."""
     pytest.importorskip("metaworld", reason="needs the metaworld extra: pip install -e '.[metaworld]'")
     # Through the domain: it sets pyglet headless before miniworld loads pyglet.window.
     pytest.importorskip("gea_envs.domains.home.world", reason="needs the home extra: pip install -e '.[home]'")
@@ -395,3 +395,4 @@ def test_the_shipped_generalist_sees_in_babyai_acts_in_metaworld_and_home_and_pl
     assert sum(successes("metaworld", "button-press-wall", 2)) >= 1
     assert sum(successes("langr", "new_scenes", 8)) >= 2
     assert sum(successes("home_pick", "blue-key", 6)) >= 3
+    assert sum(successes("home_place", "table", 6)) >= 2
