@@ -13,10 +13,11 @@ from gea_envs.core import EmbodimentSpec, GEAEnv, SimStep
 
 BANDIT_ID = "gea-test/ColourBandit-v0"
 COLOURS = {"red": (255, 0, 0), "green": (0, 255, 0)}
-# gea:generalist says "pick up" on both frames (0.95 on red, 1.00 on green; session 19's model) and "done"
-# on green 0.001: it earns the red frames' reward only (7 of the test seeds 1000-1019 are red: 0.33 of it),
-# and only a policy that reads the colour earns all of it.
-PAYS = {"red": "pick up", "green": "done"}
+# gea:generalist says "pick up" on both frames (0.72 on red, 1.00 on green; session 20's model), and on red
+# "turn right" 0.16, "turn left" 0.12, "done" 0.000 anywhere (so a bandit paying "done" is one PPO cannot find by
+# sampling). Paying "pick up" on green and "turn right" on red, it earns green's reward and a sixth of red's (13 and
+# 7 of the test seeds 1000-1019: 0.70 of it), and only a policy that reads the colour earns all of it.
+PAYS = {"red": "turn right", "green": "pick up"}
 
 
 class ColourBandit(GEAEnv):

@@ -1,8 +1,8 @@
 """gea-rl learns: PPO on gea:generalist raises its reward on a one-step colour bandit it partly solves.
 
 The unit tests of tests/test_rl.py check PPO's arithmetic, resume and scoring; none of them fails if the
-update pushes the policy the wrong way or not at all. Here the generalist starts at a third to a half
-of the reward (it says "pick up" on red and green frames alike) and must learn to say "done" on green.
+update pushes the policy the wrong way or not at all. Here the generalist starts at part of the reward (it
+says "pick up" on red and green frames alike) and must learn to say "turn right" on red (tests/fixture_bandit.py).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ def paying_probability(config: RLConfig, env_id: str, seeds: range) -> float:
     return sum(probabilities) / len(probabilities)
 
 
-def test_ppo_lifts_the_generalist_from_half_to_all_of_a_colour_bandits_reward(tmp_path):
+def test_ppo_lifts_the_generalist_from_part_to_all_of_a_colour_bandits_reward(tmp_path):
     torch.set_num_threads(1)
     babyai = gea_envs.spec_of(gym.make("gea/BabyAI-GoToRedBallNoDists-v0", render_size=32))
     env_id = register_bandit(babyai)
@@ -50,7 +50,7 @@ def test_ppo_lifts_the_generalist_from_half_to_all_of_a_colour_bandits_reward(tm
     with (tmp_path / "run" / "log.csv").open() as f:
         success = [float(row["success"]) for row in csv.DictReader(f)]
     after = paying_probability(RLConfig(**{**vars(config), "init": str(model)}), env_id, range(1000, 1020))
-    assert 0.3 < before < 0.7  # the generalist partly solves it (fixture_bandit: 0.33)
+    assert 0.3 < before < 0.8  # the generalist partly solves it (fixture_bandit: 0.70)
     assert sum(success[:2]) / 2 < 0.8
     assert sum(success[-3:]) / 3 > 0.9  # the sampled policy earns nearly all of it on the train seeds
     assert after > 0.9  # and the merged checkpoint, on test seeds
