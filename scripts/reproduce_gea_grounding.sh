@@ -441,12 +441,17 @@ if [[ $STAGE == home-all ]]; then  # session 20: HomePlace and HomeNav join the 
   $BIN/gea-leaderboard paired runs/lb/ft-home2-home_pick runs/lb/ft-pick-vis-home_pick
   $BIN/gea-leaderboard run --agent $A --benchmarks babyai --tasks $SIX --episodes 100 "${LB[@]}" --out runs/lb/ft-home2-six
   $BIN/gea-leaderboard paired runs/lb/ft-home2-six runs/lb/ft-pick-vis-six
+  $BIN/gea-leaderboard run --agent $A --benchmarks babyai --episodes 100 "${LB[@]}" --out runs/lb/ft-home2-six  # all 17
+  $BIN/gea-leaderboard paired runs/lb/ft-home2-six runs/lb/ft-pick-vis-six
   $BIN/gea-leaderboard run --agent $A --benchmarks highway --tasks highway-fast,merge,roundabout,intersection \
     --episodes 20 "${LB[@]}" --out runs/lb/ft-home2-highway
   $BIN/gea-leaderboard run --agent $A --benchmarks langr --episodes 20 "${LB[@]}" --out runs/lb/ft-home2-langr
   $BIN/gea-leaderboard run --agent $A --benchmarks metaworld --episodes 5 --split test --workers 1 --batch-size 15 \
     --video-episodes 0 --out runs/lb/ft-home2-mw
   for b in highway langr mw; do $BIN/gea-leaderboard paired runs/lb/ft-home2-$b runs/lb/ft-pick-vis-$b; done
+  $BIN/python benchmarks/gea_grounding.py --checkpoint runs/gea/ft-home2 --data runs/data/babyai-heldout-128 \
+    runs/data/langr-heldout-128 runs/data/home_{pick,place,nav}-heldout-128-vis runs/data/metaworld-heldout-128 \
+    runs/data/highway-heldout-128 --samples 300
 fi
 
 if [[ $STAGE == long ]]; then
