@@ -7,7 +7,6 @@ what to fix: an agent that times out wanders or loops, one that ends early acts 
 
 from __future__ import annotations
 
-from collections import Counter
 from pathlib import Path
 
 from leaderboard.results import RESULTS_FILE, EpisodeRecord, ResultsFileError, read_records
@@ -15,13 +14,13 @@ from leaderboard.results import RESULTS_FILE, EpisodeRecord, ResultsFileError, r
 UNRECORDED = "unrecorded"  # an "ok" record from before the ``end`` field existed
 
 
-def count_ends(records: list[EpisodeRecord]) -> dict[str, Counter[str]]:
-    """benchmark -> Counter of ends over its "ok" episodes (errors are not episodes that ended)."""
-    counts: dict[str, Counter[str]] = {}
+def lengths_by_end(records: list[EpisodeRecord]) -> dict[str, dict[str, list[int]]]:
+    """benchmark -> end -> the lengths of its "ok" episodes that ended so (errors did not end: they failed)."""
+    grouped: dict[str, dict[str, list[int]]] = {}
     for record in records:
         if record.status == "ok":
-            counts.setdefault(record.benchmark, Counter())[record.end or UNRECORDED] += 1
-    return counts
+            grouped.setdefault(record.benchmark, {}).setdefault(record.end or UNRECORDED, []).append(record.length)
+    return grouped
 
 
 def ends_report(run: Path) -> str:
@@ -31,13 +30,9 @@ def ends_report(run: Path) -> str:
     if not records:
         raise ResultsFileError(f"{run / RESULTS_FILE}: no episode records")
     lines = [f"How the episodes of {run} ended (count, share of the benchmark's ok episodes, mean length):", ""]
-    for benchmark, counts in count_ends(records).items():
-        total = sum(counts.values())
-        lengths: dict[str, list[int]] = {}
-        for record in records:
-            if record.benchmark == benchmark and record.status == "ok":
-                lengths.setdefault(record.end or UNRECORDED, []).append(record.length)
-        parts = [f"{end} {n} ({100 * n / total:.1f}%, {sum(lengths[end]) / n:.1f} steps)"
-                 for end, n in counts.most_common()]
+    for benchmark, ends in lengths_by_end(records).items():
+        total = sum(len(lengths) for lengths in ends.values())
+        parts = [f"{end} {len(lengths)} ({100 * len(lengths) / total:.1f}%, {sum(lengths) / len(lengths):.1f} steps)"
+                 for end, lengths in sorted(ends.items(), key=lambda item: -len(item[1]))]
         lines.append(f"- **{benchmark}** ({total} episodes): " + ", ".join(parts))
     return "\n".join(lines)

@@ -458,7 +458,7 @@ def test_records_say_how_episodes_ended_and_ends_counts_them(tmp_path, capsys):
     assert "- **home_place** (3 episodes): " in printed
 
 
-def test_records_from_before_the_end_field_count_as_unrecorded(tmp_path, capsys):
+def test_records_from_before_the_end_field_count_as_unrecorded(tmp_path):
     from leaderboard.ends import ends_report
 
     line = {"benchmark": "babyai", "task": "GoToRedBall", "split": "test", "episode": 0, "seed": 1, "status": "ok",
