@@ -422,7 +422,8 @@ if [[ $STAGE == home-all ]]; then  # session 20: HomePlace and HomeNav join the 
   LB=(--split test --workers 1 --batch-size 10 --video-episodes 0)
   $BIN/python -m gea_agent.tokenizer.extend --declared-range --tokenizer $S19/action_tokenizer \
     --data runs/data/home_place-train-128-vis100 runs/data/home_nav-train-128-vis50 --out runs/tokenizer/generalist-home2-vis
-  # 12,000 x 16 spans (66 min on one core beside a gea-rl run): HomePlace at 0.29 of the spans, ~5 passes
+  # (Session 20 ran this as runs/gea/ft-home2, the name the shipped run.json records; renamed so that it does not
+  # resume session 15's ft-home2 of the home stage.) 12,000 x 16 spans (66 min on one core beside a gea-rl run): HomePlace at 0.29 of the spans, ~5 passes
   # over its 10,797 steps (session 19's ft-place-diag: ~2.2; the CNN's 62.0: ~9).
   $BIN/gea-sft --init $S19 --action-tokenizer runs/tokenizer/generalist-home2-vis --data runs/data/babyai-train-128-17k \
     runs/data/metaworld-train-128-5 runs/data/highway-train-128-25 runs/data/langr-train-128-1500 \
@@ -430,26 +431,26 @@ if [[ $STAGE == home-all ]]; then  # session 20: HomePlace and HomeNav join the 
     --val-data runs/data/babyai-heldout-128 runs/data/home_place-heldout-128-vis runs/data/home_nav-heldout-128-vis \
     --weights babyai=3,metaworld=1.5,highway=0.5,langr=0.5,home_pick=1.5,home_place=3,home_nav=0.5 --steps 12000 \
     --batch-size 16 --lr 2e-4 --warmup-fraction 0.02 --log-every 250 --save-every 1000 --val-every 2000 \
-    --out runs/gea/ft-home2
-  A=gea:runs/gea/ft-home2
+    --out runs/gea/ft-home-all
+  A=gea:runs/gea/ft-home-all
   for home in home_place home_nav home_pick; do
-    $BIN/gea-leaderboard run --agent $A --benchmarks $home --episodes 10 "${LB[@]}" --out runs/lb/ft-home2-$home
-    $BIN/gea-leaderboard ends runs/lb/ft-home2-$home
+    $BIN/gea-leaderboard run --agent $A --benchmarks $home --episodes 10 "${LB[@]}" --out runs/lb/ft-home-all-$home
+    $BIN/gea-leaderboard ends runs/lb/ft-home-all-$home
   done
-  $BIN/gea-leaderboard paired runs/lb/ft-home2-home_place runs/lb/random-home_place
-  $BIN/gea-leaderboard paired runs/lb/ft-home2-home_nav runs/lb/random-home_nav
-  $BIN/gea-leaderboard paired runs/lb/ft-home2-home_pick runs/lb/ft-pick-vis-home_pick
-  $BIN/gea-leaderboard run --agent $A --benchmarks babyai --tasks $SIX --episodes 100 "${LB[@]}" --out runs/lb/ft-home2-six
-  $BIN/gea-leaderboard paired runs/lb/ft-home2-six runs/lb/ft-pick-vis-six
-  $BIN/gea-leaderboard run --agent $A --benchmarks babyai --episodes 100 "${LB[@]}" --out runs/lb/ft-home2-six  # all 17
-  $BIN/gea-leaderboard paired runs/lb/ft-home2-six runs/lb/ft-pick-vis-six
+  $BIN/gea-leaderboard paired runs/lb/ft-home-all-home_place runs/lb/random-home_place
+  $BIN/gea-leaderboard paired runs/lb/ft-home-all-home_nav runs/lb/random-home_nav
+  $BIN/gea-leaderboard paired runs/lb/ft-home-all-home_pick runs/lb/ft-pick-vis-home_pick
+  $BIN/gea-leaderboard run --agent $A --benchmarks babyai --tasks $SIX --episodes 100 "${LB[@]}" --out runs/lb/ft-home-all-six
+  $BIN/gea-leaderboard paired runs/lb/ft-home-all-six runs/lb/ft-pick-vis-six
+  $BIN/gea-leaderboard run --agent $A --benchmarks babyai --episodes 100 "${LB[@]}" --out runs/lb/ft-home-all-six  # all 17
+  $BIN/gea-leaderboard paired runs/lb/ft-home-all-six runs/lb/ft-pick-vis-six
   $BIN/gea-leaderboard run --agent $A --benchmarks highway --tasks highway-fast,merge,roundabout,intersection \
-    --episodes 20 "${LB[@]}" --out runs/lb/ft-home2-highway
-  $BIN/gea-leaderboard run --agent $A --benchmarks langr --episodes 20 "${LB[@]}" --out runs/lb/ft-home2-langr
+    --episodes 20 "${LB[@]}" --out runs/lb/ft-home-all-highway
+  $BIN/gea-leaderboard run --agent $A --benchmarks langr --episodes 20 "${LB[@]}" --out runs/lb/ft-home-all-langr
   $BIN/gea-leaderboard run --agent $A --benchmarks metaworld --episodes 5 --split test --workers 1 --batch-size 15 \
-    --video-episodes 0 --out runs/lb/ft-home2-mw
-  for b in highway langr mw; do $BIN/gea-leaderboard paired runs/lb/ft-home2-$b runs/lb/ft-pick-vis-$b; done
-  $BIN/python benchmarks/gea_grounding.py --checkpoint runs/gea/ft-home2 --data runs/data/babyai-heldout-128 \
+    --video-episodes 0 --out runs/lb/ft-home-all-mw
+  for b in highway langr mw; do $BIN/gea-leaderboard paired runs/lb/ft-home-all-$b runs/lb/ft-pick-vis-$b; done
+  $BIN/python benchmarks/gea_grounding.py --checkpoint runs/gea/ft-home-all --data runs/data/babyai-heldout-128 \
     runs/data/langr-heldout-128 runs/data/home_{pick,place,nav}-heldout-128-vis runs/data/metaworld-heldout-128 \
     runs/data/highway-heldout-128 --samples 300
 fi
