@@ -117,6 +117,133 @@ class TokenTrie:
         return mask
 
 
+_EMPTY, _TEXT, _ESCAPE, _CLOSED = range(4)  # where an open action's quoted text stands
+_QUOTE, _BACKSLASH = ord('"'), ord("\\")
+
+
+def _advance(state: int, data: bytes) -> int | None:
+    """The quoted-text state after ``data`` (None: not a valid continuation, e.g. text after the closing quote)."""
+    for byte in data:
+        if state == _CLOSED:
+            return None
+        if state == _ESCAPE:
+            state = _TEXT
+        elif byte == _BACKSLASH:
+            state = _ESCAPE
+        elif byte == _QUOTE:
+            if state == _EMPTY:  # the grammar refuses empty text
+                return None
+            state = _CLOSED
+        else:
+            state = _TEXT
+    return state
+
+
+class OpenTextConstraint:
+    """A :class:`TokenTrie` of the closed actions plus open forms ``VERB "TEXT"`` (MiniWoB's ``type``).
+
+    The closed part of a UI action language (every ``tap X Y``, ``press KEY``, ...) is finite and a
+    trie enumerates it; ``type "TEXT"`` is not. Its text is decoded byte by byte: any token whose
+    bytes keep the sequence a prefix of ``VERB "`` + text + ``"`` is allowed (``\\"`` and ``\\\\``
+    escape inside the quotes, as the grammar parses them), then EOS. The text's tokens are the LLM
+    tokenizer's own, so the model can copy an instruction's words in the tokens it read them in.
+
+    Args:
+        closed: the trie of the closed actions, ending in ``eos_id``.
+        verbs: the open verbs (``("type",)``; AndroidControl adds ``"open"``).
+        token_bytes: each text token id's bytes (None for special tokens: never inside text).
+        eos_id: ends an open action after its closing quote.
+        max_tokens: an open action's token budget, EOS included: near it only the closing quote is allowed,
+            so decoding always ends.
+    """
+
+    def __init__(self, closed: TokenTrie, verbs: Sequence[str], token_bytes: Sequence[bytes | None], eos_id: int,
+                 max_tokens: int = 48):
+        if closed.eos_id != eos_id:
+            raise ValueError("the closed trie must end its actions with the same eos_id")
+        if not verbs:
+            raise ValueError("an open-text constraint needs at least one open verb")
+        if max_tokens < 8:
+            raise ValueError(f"max_tokens {max_tokens} leaves no room for a verb, quotes and text")
+        self.closed, self.eos_id, self.max_tokens = closed, eos_id, max_tokens
+        self.headers = tuple(f'{verb} "'.encode() for verb in verbs)
+        self.token_bytes = {i: b for i, b in enumerate(token_bytes) if b and i != eos_id}
+        quote = [i for i, b in self.token_bytes.items() if b == b'"']
+        if not quote:
+            raise ValueError('the tokenizer has no token for a lone \'"\': an open action could not be closed')
+        self._body = {state: {i: nxt for i, b in self.token_bytes.items() if (nxt := _advance(state, b)) is not None}
+                      for state in (_EMPTY, _TEXT, _ESCAPE)}
+        self._header_cache: dict[bytes, set[int]] = {}
+
+    def _open_state(self, prefix_ids: Sequence[int]) -> tuple[str, Any] | None:
+        """``("header", bytes)`` inside ``VERB "``, ``("body", state)`` after it, or None off the open forms."""
+        parts = [self.token_bytes.get(int(t)) for t in prefix_ids]
+        if any(p is None for p in parts):
+            return None
+        return self._open_state_of(b"".join(parts))  # type: ignore[arg-type]
+
+    def _open_next(self, prefix_ids: Sequence[int]) -> set[int]:
+        if prefix_ids and int(prefix_ids[-1]) == self.eos_id:
+            return set()
+        where = self._open_state(prefix_ids)
+        if where is None:
+            return set()
+        kind, value = where
+        if kind == "header":
+            if value not in self._header_cache:
+                self._header_cache[value] = {i for i, b in self.token_bytes.items()
+                                             if self._open_state_of(value + b) is not None}
+            return set(self._header_cache[value])
+        if value == _CLOSED:
+            return {self.eos_id}
+        allowed = self._body[value]
+        room = self.max_tokens - len(prefix_ids) - 1  # tokens left before EOS
+        if room <= 1:  # only a closing token now
+            return {i for i, nxt in allowed.items() if nxt == _CLOSED}
+        if room <= 3:  # no escape that could leave the text unclosable
+            return {i for i, nxt in allowed.items() if nxt != _ESCAPE}
+        return set(allowed)
+
+    def _open_state_of(self, data: bytes) -> tuple[str, Any] | None:
+        """The open-form state of the bytes decoded so far (see :meth:`_open_state`)."""
+        for header in self.headers:
+            if len(data) < len(header) and header.startswith(data):
+                return "header", data
+            if data.startswith(header):
+                state = _advance(_EMPTY, data[len(header):])
+                return None if state is None else ("body", state)
+        return None
+
+    def allowed_next(self, prefix_ids: Sequence[int]) -> set[int]:
+        return self.closed.allowed_next(prefix_ids) | self._open_next(prefix_ids)
+
+    def is_complete(self, prefix_ids: Sequence[int]) -> bool:
+        return self.closed.is_complete(prefix_ids) or self._open_complete(prefix_ids)
+
+    def _open_complete(self, prefix_ids: Sequence[int]) -> bool:
+        if not prefix_ids or int(prefix_ids[-1]) != self.eos_id:
+            return False
+        return self._open_state(prefix_ids[:-1]) == ("body", _CLOSED)
+
+    def is_valid_prefix(self, prefix_ids: Sequence[int]) -> bool:
+        return (self.closed.is_valid_prefix(prefix_ids) or self._open_state(prefix_ids) is not None
+                or self._open_complete(prefix_ids))
+
+    def action(self, ids: Sequence[int]) -> str | None:
+        """The action ``ids`` spell: a closed action, the decoded open one, else None."""
+        closed = self.closed.action(ids)
+        if closed is not None or not self._open_complete(ids):
+            return closed
+        return b"".join(self.token_bytes[int(t)] for t in ids[:-1]).decode("utf-8", errors="replace")
+
+    def mask(self, prefix_ids: Sequence[int], vocab_size: int) -> np.ndarray:
+        mask = np.zeros(vocab_size, dtype=bool)
+        allowed = list(self.allowed_next(prefix_ids))
+        if allowed:
+            mask[allowed] = True
+        return mask
+
+
 class ContinuousConstraint:
     """Exactly ``num_codebooks`` tokens; token ``m`` from ``allowed(m)`` (an action tokenizer's ids)."""
 

@@ -88,8 +88,12 @@ class EmbodimentSpec:
 
 
 def normalize_text_action(text: str) -> str:
-    """Case- and surrounding-whitespace-insensitive form used to match text actions."""
-    return text.strip().lower()
+    """Case- and surrounding-whitespace-insensitive form used to match text actions.
+
+    Quoted text keeps its case (``Type "Kasie"`` -> ``type "Kasie"``): it is what a UI action types.
+    """
+    head, quote, quoted = text.strip().partition('"')
+    return head.lower() + quote + quoted
 
 
 class TextActionSpace(spaces.Space[str]):

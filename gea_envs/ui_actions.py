@@ -249,3 +249,11 @@ def grammar_from_spec(spec: EmbodimentSpec) -> UIActionGrammar:
     verbs: tuple[Verb, ...] = tuple(v for v in ALL_VERBS if v in found)
     return UIActionGrammar(grid=(columns, rows), keys=tuple(keys), directions=tuple(directions), verbs=verbs)
 
+
+
+def open_text_verbs(spec: EmbodimentSpec) -> tuple[str, ...]:
+    """The verbs of a spec whose actions take quoted free text (``type``, ``open``): what a constrained
+    decoder must let through beyond ``spec.text_actions``; () for a spec that is not a UI-action spec."""
+    if spec.action_type != "text" or not any(a.startswith("tap ") for a in spec.text_actions):
+        return ()
+    return tuple(verb for verb in grammar_from_spec(spec).verbs if verb in ("type", "open"))

@@ -124,3 +124,67 @@ def test_constraint_for_spec_picks_the_kind(tmp_path):
         constraint_for_spec(babyai_spec())
     with pytest.raises(ValueError, match="action tokenizer"):
         constraint_for_spec(arm)
+
+
+# -- open text: MiniWoB's type "TEXT" -------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def ui_text():
+    """A byte-level BPE (the tiny models' kind) trained on UI actions, its EOS and its byte table."""
+    from gea_agent.mllm.text import token_bytes, train_bpe_tokenizer
+
+    tokenizer = train_bpe_tokenizer(['tap 3 4', 'type "Kasie"', 'press enter', 'Enter "Kasie" into the field'],
+                                    vocab_size=300)
+    encode = lambda s: tokenizer.encode(s, add_special_tokens=False)  # noqa: E731
+    return encode, tokenizer.eos_token_id, token_bytes(tokenizer)
+
+
+def ui_constraint(ui_text, max_tokens: int = 48):
+    from gea_agent.constrained import OpenTextConstraint
+    from gea_envs.ui_actions import UIActionGrammar
+
+    encode, eos, table = ui_text
+    trie = TokenTrie.from_strings(UIActionGrammar(grid=(5, 5)).closed_vocabulary(), encode, eos)
+    return OpenTextConstraint(trie, ("type",), table, eos, max_tokens=max_tokens)
+
+
+def test_open_text_allows_typed_text_with_its_case_and_escapes(ui_text):
+    encode, eos, _ = ui_text
+    constraint = ui_constraint(ui_text)
+    for action in ['type "Kasie"', 'type "say \\"hi\\" twice"', 'type "ünïcode"', "tap 3 4", "press enter"]:
+        ids = encode(action) + [eos]
+        assert all(ids[i] in constraint.allowed_next(ids[:i]) for i in range(len(ids))), action
+        assert constraint.is_complete(ids) and constraint.action(ids) == action
+    quoted = encode('type "Kasie"')
+    assert not constraint.is_complete(quoted)  # EOS still to come
+    assert constraint.allowed_next(quoted) == {eos}  # nothing after the closing quote but EOS
+    assert eos not in constraint.allowed_next(encode('type "Kas'))  # no EOS inside the text
+    empty = encode('type "')
+    assert encode('"')[0] not in constraint.allowed_next(empty)  # the grammar refuses type ""
+    assert not constraint.is_valid_prefix(encode('type Kasie'))  # the text must be quoted
+    assert constraint.action(encode("tap 3") + [eos]) is None  # not an action of either part
+
+
+def test_every_sampled_open_text_action_parses_and_ends_within_its_budget(ui_text):
+    from gea_envs.ui_actions import UIActionGrammar
+
+    constraint, grammar = ui_constraint(ui_text, max_tokens=12), UIActionGrammar(grid=(5, 5))
+    rng, typed = np.random.default_rng(0), 0
+    for _ in range(400):
+        prefix: list[int] = []
+        while not constraint.is_complete(prefix):
+            prefix.append(int(rng.choice(sorted(constraint.allowed_next(prefix)))))
+        parsed = grammar.parse(constraint.action(prefix))  # raises on anything the env would refuse
+        if parsed.verb == "type":  # the budget bounds open actions (the trie bounds the closed ones)
+            assert len(prefix) <= 12
+            typed += 1
+    assert typed > 50  # the open branch is reached, not only the closed vocabulary
+
+
+def test_open_text_verbs_come_from_the_ui_grammar():
+    from gea_envs.ui_actions import UIActionGrammar, open_text_verbs
+
+    ui = EmbodimentSpec("miniwob", "enter-text", "ui", "agent", "text", "ui", "a", 'tap X Y, type "TEXT"', "Chromium",
+                        "screen", text_actions=UIActionGrammar(grid=(5, 5)).closed_vocabulary())
+    assert open_text_verbs(ui) == ("type",)
+    assert open_text_verbs(babyai_spec()) == ()

@@ -129,6 +129,7 @@ def test_text_action_space_normalises_vocabulary_and_reports_size():
     assert space.actions == ("turn left", "drop")
     assert space.n == 2
     assert normalize_text_action("  Move Forward ") == "move forward"
+    assert normalize_text_action('  Type "Kasie" ') == 'type "Kasie"'  # typed text keeps its case
 
 
 def test_text_action_space_equality_and_repr():

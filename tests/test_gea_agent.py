@@ -167,6 +167,28 @@ def test_constrained_decoding_never_yields_an_invalid_action(model, seed):
     assert all(torch.equal(p, built[name]) for name, p in model.backbone.state_dict().items())
 
 
+def test_ui_actions_decode_typed_text_that_parses(model):
+    """A UI spec (MiniWoB's language) decodes through the open-text constraint: every sampled action
+    parses as the env would parse it, typed text included, and a typed action's label keeps its case."""
+    from gea_agent.constrained import OpenTextConstraint
+    from gea_envs.ui_actions import UIActionGrammar
+
+    grammar = UIActionGrammar(grid=(5, 5))
+    ui = EmbodimentSpec("ui", "enter-text", "ui", "agent", "text", "ui", "a web agent", 'tap X Y, type "TEXT"',
+                        "Chromium", "screen", text_actions=grammar.closed_vocabulary())
+    policy = GEAPolicy(model, temperature=3.0)
+    assert isinstance(policy.constraint(ui), OpenTextConstraint)
+    verbs = set()
+    for slot in range(4):
+        policy.start(slot, ui, 'Enter "Kasie" into the field', seed=slot)
+    for step in range(6):
+        for action in policy.act([0, 1, 2, 3], list(frames(4, step))):
+            verbs.add(grammar.parse(action).verb)
+    assert "tap" in verbs
+    eos = model.eos_id
+    assert model.prompts.text_action_ids('Type "Kasie"') == model.prompts.encode_text('type "Kasie"') + [eos]
+
+
 def test_sampling_is_seeded_per_slot(model):
     """temperature > 0: the same seed gives the same actions, another seed other actions (6 steps,
     each a text action of 4 and two action tokens of 512 ids: an accidental match is negligible)."""

@@ -16,23 +16,24 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from gea_agent.constrained import ContinuousConstraint, TokenTrie
+from gea_agent.constrained import ContinuousConstraint, OpenTextConstraint, TokenTrie
 from gea_agent.mllm.model import GEAModel
 from gea_agent.mllm.prompt import IGNORE, TokenSequence
 from gea_envs.core import Action, EmbodimentSpec
+from gea_envs.ui_actions import open_text_verbs
 
 
 @dataclass
 class SlotState:
     spec: EmbodimentSpec
     prompt_ids: list[int]
-    constraint: TokenTrie | ContinuousConstraint
+    constraint: TokenTrie | OpenTextConstraint | ContinuousConstraint
     history: deque = field(default_factory=deque)  # (pixels, action token ids) of earlier steps
     generator: torch.Generator | None = None
 
 
-def ids_to_action(model: GEAModel, spec: EmbodimentSpec, constraint: TokenTrie | ContinuousConstraint,
-                  ids: Sequence[int]) -> Action:
+def ids_to_action(model: GEAModel, spec: EmbodimentSpec,
+                  constraint: TokenTrie | OpenTextConstraint | ContinuousConstraint, ids: Sequence[int]) -> Action:
     """The env action of decoded ``ids``: the text action they spell, or the de-tokenized vector in the box."""
     if spec.action_type == "text":
         action = constraint.action(ids)
@@ -51,14 +52,18 @@ class GEAPolicy:
         self.temperature = temperature
         self.use_cache = use_cache
         self.slots: dict[int, SlotState] = {}
-        self._constraints: dict[tuple[str, str], TokenTrie | ContinuousConstraint] = {}
+        self._constraints: dict[tuple[str, str], TokenTrie | OpenTextConstraint | ContinuousConstraint] = {}
         self.last_logits: list[torch.Tensor] = []  # masked logits of each decoded token (for tests)
 
-    def constraint(self, spec: EmbodimentSpec) -> TokenTrie | ContinuousConstraint:
+    def constraint(self, spec: EmbodimentSpec) -> TokenTrie | OpenTextConstraint | ContinuousConstraint:
         key = (spec.benchmark, spec.task)
         if key not in self._constraints:
             if spec.action_type == "text":
-                self._constraints[key] = TokenTrie.for_spec(spec, self.model.prompts.encode_text, self.model.eos_id)
+                prompts = self.model.prompts
+                trie = TokenTrie.for_spec(spec, prompts.encode_text, self.model.eos_id)
+                verbs = open_text_verbs(spec)  # MiniWoB's type "TEXT": decoded token by token, not enumerable
+                self._constraints[key] = (OpenTextConstraint(trie, verbs, prompts.token_bytes, self.model.eos_id)
+                                          if verbs else trie)
             else:
                 if self.model.action_tokenizer is None:
                     raise ValueError(f"{spec.benchmark}/{spec.task} has continuous actions; the model has no "

@@ -21,12 +21,14 @@ prompt, instruction, and image tokens is masked out".
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from gea_agent.mllm.text import token_bytes as byte_table
 from gea_envs.core import EmbodimentSpec, normalize_text_action
 
 IGNORE = -100
@@ -62,6 +64,11 @@ class PromptBuilder:
 
     def frame_ids(self) -> list[int]:
         return [self.video_id] * self.tokens_per_frame
+
+    @functools.cached_property
+    def token_bytes(self) -> list[bytes | None]:
+        """Each text token's bytes (open-text decoding of ``type "TEXT"``)."""
+        return byte_table(self.text_tokenizer)
 
     def text_action_ids(self, action: str) -> list[int]:
         return self.encode_text(normalize_text_action(action)) + [self.eos_id]

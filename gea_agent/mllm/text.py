@@ -51,3 +51,21 @@ def special_ids(tokenizer: Any) -> dict[str, int]:
             raise ValueError(f"the text tokenizer has no {name} token {token!r}")
         ids[name] = int(token_id)
     return ids
+
+
+def token_bytes(tokenizer: Any) -> list[bytes | None]:
+    """Each text token id's bytes under byte-level BPE (the tiny models' and Qwen2's); None for special
+    tokens and for ids whose token is not in the byte-level alphabet. Open-text decoding
+    (:class:`~gea_agent.constrained.OpenTextConstraint`) checks the quotes of ``type "TEXT"`` on them."""
+    from transformers.convert_slow_tokenizer import bytes_to_unicode
+
+    byte_of = {char: byte for byte, char in bytes_to_unicode().items()}
+    special = set(tokenizer.all_special_ids)
+    table: list[bytes | None] = []
+    for token_id, token in enumerate(tokenizer.convert_ids_to_tokens(list(range(len(tokenizer))))):
+        if token_id in special or not token or any(char not in byte_of for char in token):
+            table.append(None)
+        else:
+            table.append(bytes(byte_of[char] for char in token))
+    return table
+
