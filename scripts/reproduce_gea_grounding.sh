@@ -455,6 +455,49 @@ if [[ $STAGE == home-all ]]; then  # session 20: HomePlace and HomeNav join the 
     runs/data/highway-heldout-128 --samples 300
 fi
 
+if [[ $STAGE == miniwob ]]; then  # session 21: MiniWoB joins the generalist (typing through open-text decoding), HomePlace x5
+  S20=runs/gea/generalist-s20  # session 20's gea:generalist, the start
+  [[ -f $S20/gea.json ]] || { mkdir -p $S20 && git archive c8ce003 gea_agent/checkpoints/gea-generalist \
+    | tar -x --strip-components=3 -C $S20; }
+  LB=(--split test --workers 1 --batch-size 10 --video-episodes 0)
+  $BIN/gea-collect --benchmark miniwob --split train --episodes 40 --render-size 128 --workers 1 --chunk-size 40 \
+    --out runs/data/miniwob-train-128-40 --quiet  # 880 episodes, ~5 min
+  $BIN/gea-collect --benchmark miniwob --split train --episodes 5 --seed 1 --render-size 128 --workers 1 \
+    --chunk-size 40 --out runs/data/miniwob-heldout-128 --quiet
+  $BIN/gea-collect --benchmark miniwob --split test --episodes 5 --render-size 128 --workers 1 --chunk-size 40 \
+    --out runs/data/miniwob-test-128 --quiet  # the offline step-accuracy ground truth
+  # HomePlace: 5x session 20's episodes (its teacher-forced accuracy was at the majority rate on 1,000)
+  $BIN/gea-collect --benchmark home_place --split train --episodes 500 --render-size 128 --workers 1 --chunk-size 50 \
+    --expert gea_envs.domains.home.expert:VisualServoExpert --out runs/data/home_place-train-128-vis500 --quiet
+  $BIN/gea-sft --init $S20 --action-tokenizer $S20/action_tokenizer --data runs/data/babyai-train-128-17k \
+    runs/data/metaworld-train-128-5 runs/data/highway-train-128-25 runs/data/langr-train-128-1500 \
+    runs/data/home_pick-train-128-vis250 runs/data/home_place-train-128-vis500 runs/data/home_nav-train-128-vis50 \
+    runs/data/miniwob-train-128-40 \
+    --val-data runs/data/babyai-heldout-128 runs/data/home_place-heldout-128-vis runs/data/miniwob-heldout-128 \
+    --weights babyai=3,metaworld=1.5,highway=0.5,langr=0.5,home_pick=1.5,home_place=3,home_nav=0.5,miniwob=1 \
+    --steps 10000 --batch-size 16 --lr 2e-4 --warmup-fraction 0.02 --log-every 250 --save-every 1000 \
+    --val-every 2000 --out runs/gea/ft-miniwob
+  A=gea:runs/gea/ft-miniwob
+  $BIN/gea-leaderboard run --agent $A --benchmarks miniwob --episodes 10 "${LB[@]}" --out runs/lb/ft-miniwob-miniwob
+  $BIN/gea-leaderboard run --agent random --benchmarks miniwob --episodes 10 "${LB[@]}" --out runs/lb/random-miniwob
+  $BIN/gea-leaderboard paired runs/lb/ft-miniwob-miniwob runs/lb/random-miniwob
+  $BIN/gea-leaderboard step-accuracy --agent $A --dataset runs/data/miniwob-test-128 --out runs/lb/ft-miniwob-steps
+  $BIN/gea-leaderboard step-accuracy --agent random --dataset runs/data/miniwob-test-128 --out runs/lb/random-miniwob-steps
+  for home in home_place home_nav home_pick; do
+    $BIN/gea-leaderboard run --agent $A --benchmarks $home --episodes 10 "${LB[@]}" --out runs/lb/ft-miniwob-$home
+    $BIN/gea-leaderboard ends runs/lb/ft-miniwob-$home
+    $BIN/gea-leaderboard paired runs/lb/ft-miniwob-$home runs/lb/ft-home2-$home  # session 20's
+  done
+  $BIN/gea-leaderboard run --agent $A --benchmarks babyai --tasks $SIX --episodes 100 "${LB[@]}" --out runs/lb/ft-miniwob-six
+  $BIN/gea-leaderboard paired runs/lb/ft-miniwob-six runs/lb/ft-home2-six
+  $BIN/gea-leaderboard run --agent $A --benchmarks metaworld --episodes 5 --split test --workers 1 --batch-size 15 \
+    --video-episodes 0 --out runs/lb/ft-miniwob-mw
+  $BIN/gea-leaderboard paired runs/lb/ft-miniwob-mw runs/lb/ft-home2-mw
+  $BIN/python benchmarks/gea_grounding.py --checkpoint runs/gea/ft-miniwob --data runs/data/babyai-heldout-128 \
+    runs/data/langr-heldout-128 runs/data/home_{pick,place,nav}-heldout-128-vis runs/data/metaworld-heldout-128 \
+    runs/data/highway-heldout-128 runs/data/miniwob-heldout-128 --samples 300
+fi
+
 if [[ $STAGE == long ]]; then
   $BIN/gea-sft --data runs/data/babyai-train-128 --val-data runs/data/babyai-heldout-128 "${COMMON[@]}" \
     --vision-stem conv --steps 40000 --lr 2e-3 --warmup-fraction 0.01 --val-every 500 --val-samples 256 \

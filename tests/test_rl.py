@@ -191,6 +191,15 @@ def test_constrained_log_probs_sum_to_one_over_every_valid_text_action(checkpoin
         actor.evaluate([Sample(sample.context_ids, sample.pixels, (actor.model.eos_id,), trie, 0)])
 
 
+def test_open_text_actions_are_refused_by_gea_rl_with_the_reason(checkpoint):
+    from gea_envs.ui_actions import UIActionGrammar
+
+    ui = gea_envs.EmbodimentSpec("miniwob", "enter-text", "ui", "agent", "text", "ui", "a", 'tap X Y, type "TEXT"',
+                                 "Chromium", "screen", text_actions=UIActionGrammar(grid=(5, 5)).closed_vocabulary())
+    with pytest.raises(ValueError, match="cannot train on open-text actions"):
+        make_actor(checkpoint).constraint(ui)
+
+
 def test_the_update_scores_with_the_frozen_model_as_it_acted_batch_normalised_visual_tokens_included(
         babyai_spec, tokenizer):
     # gea-sft's visual_tokens="batch" normalises with the minibatch's statistics in train mode: the

@@ -48,6 +48,7 @@ from gea_agent.mllm.prompt import IGNORE, TokenSequence
 from gea_agent.rl.popart import PopArt
 from gea_agent.rl.ppo import constrained_token_stats, log_num_actions
 from gea_envs.core import Action, EmbodimentSpec
+from gea_envs.ui_actions import open_text_verbs
 
 LORA_TARGET = r".*language_model.*\.(q_proj|k_proj|v_proj|o_proj|gate_proj|up_proj|down_proj)"
 MAX_ACTION_TOKENS = 64
@@ -285,6 +286,10 @@ class GEAActorCritic(nn.Module):
         key = (spec.benchmark, spec.task)
         if key not in self._constraints:
             if spec.action_type == "text":
+                if open_text_verbs(spec):  # the PPO ratio and the entropy need an enumerable action set
+                    raise ValueError(f"{spec.benchmark}/{spec.task}: gea-rl cannot train on open-text actions "
+                                     f"({', '.join(open_text_verbs(spec))} \"TEXT\"); evaluate it with the "
+                                     "leaderboard, which decodes them (gea_agent.constrained.OpenTextConstraint)")
                 made: TokenTrie | ContinuousConstraint = TokenTrie.for_spec(spec, self.model.prompts.encode_text,
                                                                            self.model.eos_id)
             else:
