@@ -33,8 +33,8 @@ demo:
 	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent expert --suite smoke --out runs/smoke-expert
 	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent random --suite smoke --out runs/smoke-random
 	# The embedded GEA generalist (gea:generalist) was trained on BabyAI, Meta-World, highway, LangR and the three
-	# Home benchmarks (HomePick, HomePlace, HomeNav): every domain of the smoke suite.
-	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent gea:generalist --label "GEA (BabyAI, Meta-World, highway, LangR, Home)" \
+	# Home benchmarks (HomePick, HomePlace, HomeNav): every domain of the smoke suite; and on MiniWoB (not in the suite).
+	MUJOCO_GL=egl $(VENV)/bin/gea-leaderboard run --agent gea:generalist --label "GEA (BabyAI, Meta-World, highway, LangR, Home, MiniWoB)" \
 		--suite smoke --batch-size 2 --out runs/smoke-gea
 	# The SB3 specialist knows one level only (gea_agent/checkpoints/sb3-babyai-GoToRedBallNoDists-ppo).
 	$(VENV)/bin/gea-leaderboard run --agent sb3:babyai-GoToRedBallNoDists-ppo,sample --label "PPO (SB3)" \
