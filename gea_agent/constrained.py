@@ -41,6 +41,13 @@ def valid_action_strings(spec: EmbodimentSpec) -> tuple[str, ...]:
     return tuple(normalize_text_action(a) for a in spec.text_actions)
 
 
+def _mask_of(allowed: set[int], vocab_size: int) -> np.ndarray:
+    mask = np.zeros(vocab_size, dtype=bool)
+    if allowed:
+        mask[list(allowed)] = True
+    return mask
+
+
 class TokenTrie:
     """A prefix trie of token-id sequences, each standing for one action string.
 
@@ -110,11 +117,7 @@ class TokenTrie:
 
     def mask(self, prefix_ids: Sequence[int], vocab_size: int) -> np.ndarray:
         """Boolean ``(vocab_size,)`` of the allowed next ids (to add ``-inf`` to the logits elsewhere)."""
-        mask = np.zeros(vocab_size, dtype=bool)
-        allowed = list(self.allowed_next(prefix_ids))
-        if allowed:
-            mask[allowed] = True
-        return mask
+        return _mask_of(self.allowed_next(prefix_ids), vocab_size)
 
 
 _EMPTY, _TEXT, _ESCAPE, _CLOSED = range(4)  # where an open action's quoted text stands
@@ -237,11 +240,7 @@ class OpenTextConstraint:
         return b"".join(self.token_bytes[int(t)] for t in ids[:-1]).decode("utf-8", errors="replace")
 
     def mask(self, prefix_ids: Sequence[int], vocab_size: int) -> np.ndarray:
-        mask = np.zeros(vocab_size, dtype=bool)
-        allowed = list(self.allowed_next(prefix_ids))
-        if allowed:
-            mask[allowed] = True
-        return mask
+        return _mask_of(self.allowed_next(prefix_ids), vocab_size)
 
 
 class ContinuousConstraint:
