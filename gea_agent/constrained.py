@@ -171,8 +171,7 @@ class OpenTextConstraint:
         self.closed, self.eos_id, self.max_tokens = closed, eos_id, max_tokens
         self.headers = tuple(f'{verb} "'.encode() for verb in verbs)
         self.token_bytes = {i: b for i, b in enumerate(token_bytes) if b and i != eos_id}
-        quote = [i for i, b in self.token_bytes.items() if b == b'"']
-        if not quote:
+        if b'"' not in self.token_bytes.values():
             raise ValueError('the tokenizer has no token for a lone \'"\': an open action could not be closed')
         self._body = {state: {i: nxt for i, b in self.token_bytes.items() if (nxt := _advance(state, b)) is not None}
                       for state in (_EMPTY, _TEXT, _ESCAPE)}
