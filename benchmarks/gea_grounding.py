@@ -12,12 +12,19 @@
 3. ``--babyai heading,side``: the same on real BabyAI frames (``diagnostics.babyai_probe``), each
    beside a small CNN trained on the same frames for the same updates (``--cnn``): the reference
    for how hard the probe is.
+4. ``--taps DATA [DATA ...] --checkpoint DIR``: can the checkpoint, fine-tuned ``--updates`` more on
+   the first taps of UI episodes (``--tap-tasks``), read where an element is? One fine-tune per
+   ``--axes`` entry from the checkpoint (``x``: labels ``tap X 24``; ``y``: ``tap 24 Y``; ``xy``: the
+   expert's taps), held-out greedy taps within 3 patches, beside the small CNN on the same frames
+   (``--cnn``) and the constant tap.
 
 Usage:
     python benchmarks/gea_grounding.py --checkpoint checkpoints/gea-tiny --data runs/data/babyai-heldout-128
     python benchmarks/gea_grounding.py --synthetic --backbone tiny --modes none,center,standardize --updates 500
     python benchmarks/gea_grounding.py --babyai heading,side --backbone tiny --modes standardize,batch \
         --vision-stem conv --updates 1000 --batch-size 16 --cnn
+    python benchmarks/gea_grounding.py --checkpoint runs/gea/ft-miniwob --taps runs/data/miniwob-train-128-200 \
+        --tap-tasks focus-text,click-test --axes x,y,xy --updates 600 --batch-size 16 --cnn
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ import time
 import numpy as np
 import torch
 
-from gea_agent.data import open_source
+from gea_agent.data import load_episodes, open_source
 from gea_agent.data.sampler import SpanSampler
 from gea_agent.mllm import GEAModel
 from gea_agent.mllm.diagnostics import (
@@ -40,7 +47,10 @@ from gea_agent.mllm.diagnostics import (
     reference_cnn,
     synthetic_frame,
     synthetic_probe,
+    tap_cnn_reference,
+    tap_probe,
     teacher_forced,
+    ui_tap_frames,
     unit_pixels,
     visual_token_stats,
     visual_tokens,
@@ -85,6 +95,19 @@ def cnn_reference(task: str, updates: int, batch_size: int, lr: float, train_fra
         return float((net(x[train_frames:]).argmax(1) == y[train_frames:]).float().mean())
 
 
+def tap_report(args: argparse.Namespace) -> None:
+    items = ui_tap_frames(load_episodes(args.taps), args.tap_tasks.split(",") if args.tap_tasks else None)
+    print(f"tap probe: {len(items)} first taps of {args.taps} ({args.tap_tasks or 'all tasks'}), the last 100 held out")
+    for axis in args.axes.split(","):
+        t0 = time.perf_counter()
+        result = tap_probe(GEAModel.load(args.checkpoint), items, axis, args.updates, args.batch_size, args.lr)
+        print(f"  {args.checkpoint} + {args.updates} updates of {args.batch_size}: {result} "
+              f"({time.perf_counter() - t0:.0f} s)")
+        if args.cnn:
+            reference = tap_cnn_reference(items, axis, args.updates, args.batch_size, args.lr)
+            print(f"  CNN reference, same updates: {reference}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -97,6 +120,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--vision-stem", choices=["patch", "conv"], help="stem of the fresh models (default: config's)")
     parser.add_argument("--frame-summary", choices=["none", "cnn"],
                         help="frame summary of the fresh models (default: config's; cnn: FrameSummary at the newline)")
+    parser.add_argument("--taps", nargs="*", default=[],
+                        help="UI dataset directories for the tap probe (with --checkpoint)")
+    parser.add_argument("--tap-tasks", help="comma-separated tasks of --taps to probe (none: all)")
+    parser.add_argument("--axes", default="x,y,xy", help="tap probes to run: x, y, xy")
     parser.add_argument("--backbone", default="tiny")
     parser.add_argument("--modes", default="none,center,standardize", help="visual-token modes to compare")
     parser.add_argument("--updates", type=int, default=500)
@@ -104,8 +131,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lr", type=float, default=1e-3)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    if args.checkpoint:
+    if args.taps and not args.checkpoint:
+        parser.error("--taps fine-tunes a checkpoint: give --checkpoint")
+    if args.checkpoint and (args.data or not args.taps):
         checkpoint_report(args.checkpoint, args.data, args.samples)
+    if args.taps:
+        tap_report(args)
     if args.synthetic:
         for mode in args.modes.split(","):
             t0 = time.perf_counter()

@@ -498,6 +498,40 @@ if [[ $STAGE == miniwob ]]; then  # session 21: MiniWoB joins the generalist (ty
     runs/data/highway-heldout-128 runs/data/miniwob-heldout-128 --samples 300
 fi
 
+if [[ $STAGE == taps ]]; then  # session 22: why greedy GEA taps one place on MiniWoB (needs the miniwob stage's data)
+  LB=(--split test --workers 1 --batch-size 10 --video-episodes 0)
+  A=runs/gea/ft-miniwob  # session 21's gea:generalist
+  $BIN/gea-collect --benchmark miniwob --split train --episodes 200 --seed 3 --render-size 128 --workers 1 \
+    --chunk-size 40 --out runs/data/miniwob-train-128-200 --quiet  # 4,400 episodes, ~60 min beside other jobs
+  # Can it read where an element is? x / y / both, from the shipped model, beside the small CNN
+  $BIN/python benchmarks/gea_grounding.py --checkpoint $A --taps runs/data/miniwob-train-128-200 \
+    runs/data/miniwob-train-128-40 runs/data/miniwob-heldout-128 --tap-tasks focus-text,click-test --axes x,y,xy \
+    --updates 600 --batch-size 16 --cnn
+  # MiniWoB alone on 40 and on 200 episodes a task (not generalists: they show what MiniWoB's data can teach)
+  $BIN/gea-sft --init $A --action-tokenizer $A/action_tokenizer --data runs/data/miniwob-train-128-40 \
+    --val-data runs/data/miniwob-heldout-128 --steps 800 --batch-size 16 --lr 1e-3 --warmup-fraction 0.02 \
+    --log-every 100 --save-every 400 --val-every 400 --out runs/gea/probe-mw-only-lr1e-3
+  $BIN/gea-sft --init $A --action-tokenizer $A/action_tokenizer --data runs/data/miniwob-train-128-200 \
+    --val-data runs/data/miniwob-heldout-128 --steps 1500 --batch-size 16 --lr 1e-3 --warmup-fraction 0.02 \
+    --log-every 250 --save-every 500 --val-every 1500 --out runs/gea/probe-mw-only-5x
+  for run in probe-mw-only-lr1e-3 probe-mw-only-5x; do
+    $BIN/gea-leaderboard step-accuracy --agent gea:runs/gea/$run --dataset runs/data/miniwob-test-128 \
+      --out runs/lb/$run-steps
+  done
+  $BIN/gea-leaderboard run --agent gea:runs/gea/probe-mw-only-5x --benchmarks miniwob --episodes 10 "${LB[@]}" \
+    --out runs/lb/probe-mw-only-5x-miniwob
+  $BIN/gea-leaderboard paired runs/lb/probe-mw-only-5x-miniwob runs/lb/random-miniwob
+  # The generalist with MiniWoB's 200-a-task data at weight 3 (resumable: rerun the same command)
+  $BIN/gea-sft --init $A --action-tokenizer $A/action_tokenizer --data runs/data/babyai-train-128-17k \
+    runs/data/metaworld-train-128-5 runs/data/highway-train-128-25 runs/data/langr-train-128-1500 \
+    runs/data/home_pick-train-128-vis250 runs/data/home_place-train-128-vis500 runs/data/home_nav-train-128-vis50 \
+    runs/data/miniwob-train-128-200 \
+    --val-data runs/data/babyai-heldout-128 runs/data/home_place-heldout-128-vis runs/data/miniwob-heldout-128 \
+    --weights babyai=3,metaworld=1.5,highway=0.5,langr=0.5,home_pick=1.5,home_place=3,home_nav=0.5,miniwob=3 \
+    --steps 10000 --batch-size 16 --lr 2e-4 --warmup-fraction 0.02 --log-every 250 --save-every 500 \
+    --val-every 2000 --out runs/gea/ft-miniwob5x
+fi
+
 if [[ $STAGE == long ]]; then
   $BIN/gea-sft --data runs/data/babyai-train-128 --val-data runs/data/babyai-heldout-128 "${COMMON[@]}" \
     --vision-stem conv --steps 40000 --lr 2e-3 --warmup-fraction 0.01 --val-every 500 --val-samples 256 \

@@ -234,3 +234,53 @@ def test_frame_summary_lets_a_tiny_model_learn_where_the_ball_is() -> None:
     # Session 6, tiny, conv stem, 1,000 updates of 16: 0.850 with the summary, 0.575 without (the
     # majority rate; CNN reference 0.905): benchmarks/gea_grounding.py --babyai side.
     assert babyai_probe("side", "tiny", "batch", updates=1000, vision_stem="conv", frame_summary="cnn") >= 0.75
+
+
+# -- the UI tap probe --------------------------------------------------------------------------------------
+def _ui_episode(actions: list[str], task: str, frame_value: int = 0):
+    from gea_agent.data import Episode
+    from gea_envs.domains.miniwob import UIActionGrammar, miniwob_spec
+
+    frames_ = np.full((len(actions) + 1, 8, 8, 3), frame_value, np.uint8)
+    return Episode(frames=frames_, actions=actions, rewards=np.zeros(len(actions), np.float32), instruction="do it",
+                   spec=miniwob_spec(task, UIActionGrammar()), dataset="miniwob", task=task, episode=0, seed=0)
+
+
+def test_ui_tap_frames_take_the_first_tap_of_each_episode_of_the_tasks_asked() -> None:
+    from gea_agent.mllm.diagnostics import ui_tap_frames
+
+    episodes = [_ui_episode(['type "a"', "tap 3 40", "tap 9 9"], "focus-text", 1),
+                _ui_episode(["press enter"], "focus-text"), _ui_episode(["tap 7 8"], "click-test", 2),
+                _ui_episode(["tap 1 1"], "click-link")]
+    items = ui_tap_frames(episodes, ["focus-text", "click-test"])
+    assert [(i.task, i.x, i.y, int(i.frame[0, 0, 0])) for i in items] == [("focus-text", 3, 40, 1),
+                                                                           ("click-test", 7, 8, 2)]
+    with pytest.raises(ValueError, match="no tap"):
+        ui_tap_frames(episodes, ["enter-text"])
+
+
+def test_tap_probe_scores_against_one_axis_and_the_constant_tap() -> None:
+    from gea_agent.mllm.diagnostics import _tap_result
+
+    labels = [(24, 10), (24, 30), (24, 31)]
+    result = _tap_result("y", [(0, 12), (24, 24), (49, 30)], labels, ["a", "b", "b"], prior=(24, 30))
+    # only y counts on the y axis: errors 2, 6, 0 -> hits 1, 0, 1; the constant (24, 30) hits 30 and 31
+    assert result.hit_rate == pytest.approx(2 / 3) and result.median_error == 2.0 and result.distinct == 3
+    assert result.per_task == {"a": 1.0, "b": 0.5} and result.constant_hit_rate == pytest.approx(2 / 3)
+    with pytest.raises(ValueError, match="axis"):
+        _tap_result("z", [], [], [], (0, 0))
+
+
+def test_the_cnn_reference_reads_a_horizontal_position_the_constant_cannot() -> None:
+    from gea_agent.mllm.diagnostics import TapFrame, tap_cnn_reference
+
+    episode = _ui_episode(["tap 0 0"], "click-test")
+    rng = np.random.default_rng(0)
+    items = []
+    for _ in range(400):  # a white page with one dark 8-px box; its column is the tap's x
+        column = int(rng.integers(0, 56))
+        frame = np.full((64, 64, 3), 255, np.uint8)
+        frame[20:28, column: column + 8] = 60
+        items.append(TapFrame(episode.spec, "do it", frame, "click-test", round((column + 4) * 49 / 63), 24))
+    result = tap_cnn_reference(items, "x", updates=300, batch_size=32, held_out=100)
+    assert result.constant_hit_rate < 0.3 and result.hit_rate > 0.6, result

@@ -13,6 +13,11 @@ shared component that the LM's RMSNorm cannot remove, and once hid a total colla
   and fails this one (the mean of a centred frame is zero, so an LM whose attention starts
   uniform gets nothing from the frame); ``"batch"`` normalisation passes both. ``"side"``, where
   the ball is relative to the agent's heading, a relation between two places.
+- :func:`tap_probe`: can a model (a checkpoint, fine-tuned further) read *where* a UI element is?
+  Fine-tunes on the first taps of UI episodes with one coordinate of the label held constant
+  (``axis="x"``: the label is ``tap X 24``; ``"y"``: ``tap 24 Y``; ``"xy"``: the expert's tap) and
+  scores held-out greedy taps within 3 patches (L1). :func:`tap_cnn_reference` is the same task
+  for the small CNN.
 - :func:`teacher_forced`: the greedy constrained prediction of the last action of held-out spans
   against the majority-action rate of those targets: a model that plays the action prior scores
   the majority rate.
@@ -25,7 +30,7 @@ shared component that the LM's RMSNorm cannot remove, and once hid a total colla
 from __future__ import annotations
 
 import collections
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -219,6 +224,149 @@ def unit_pixels(frames: Sequence[np.ndarray], size: int = 64) -> torch.Tensor:
 
     resized = [np.asarray(Image.fromarray(f).resize((size, size), Image.BILINEAR)) for f in frames]
     return torch.from_numpy(np.stack(resized)).permute(0, 3, 1, 2).float() / 255
+
+
+# -- UI taps: can the model read where an element is? ----------------------------------------------------------
+TAP_AXES = ("x", "y", "xy")
+FIXED_COORDINATE = 24  # the coordinate a one-axis probe holds constant (the middle of the 50-patch grid)
+TAP_TOLERANCE = 3  # patches (L1) within which a probe tap counts as a hit
+
+
+@dataclass
+class TapFrame:
+    spec: EmbodimentSpec
+    instruction: str
+    frame: np.ndarray
+    task: str
+    x: int
+    y: int
+
+
+@dataclass
+class TapProbeResult:
+    axis: str
+    hit_rate: float  # held-out greedy taps within TAP_TOLERANCE patches of the label (L1 over the probed axes)
+    median_error: float
+    distinct: int  # distinct held-out taps: 1-2 is a model that plays a constant
+    per_task: dict[str, float]
+    constant_hit_rate: float  # the hit rate of the training labels' most common tap (the prior)
+
+    def __str__(self) -> str:
+        tasks = ", ".join(f"{t} {r:.2f}" for t, r in sorted(self.per_task.items()))
+        return (f"axis {self.axis}: held-out hit rate {self.hit_rate:.3f} (within {TAP_TOLERANCE} patches; the "
+                f"constant tap scores {self.constant_hit_rate:.3f}), median error {self.median_error:.1f}, "
+                f"{self.distinct} distinct taps; per task {tasks}")
+
+
+def ui_tap_frames(episodes: Iterable[Any], tasks: Sequence[str] | None = None) -> list[TapFrame]:
+    """The frame and expert tap of the first ``tap`` of every UI :class:`~gea_agent.data.Episode`
+    (``tasks``: of those tasks only)."""
+    from gea_envs.ui_actions import grammar_from_spec
+
+    items = []
+    for episode in episodes:
+        if tasks and episode.task not in tasks:
+            continue
+        grammar = grammar_from_spec(episode.spec)
+        for frame, action in zip(episode.frames, episode.actions, strict=False):  # frames: one more than actions
+            parsed = grammar.parse(str(action))
+            if parsed.verb == "tap":
+                items.append(TapFrame(episode.spec, episode.instruction, np.asarray(frame), episode.task,
+                                      int(parsed.x), int(parsed.y)))
+                break
+    if not items:
+        raise ValueError("no tap in the episodes" + (f" of tasks {list(tasks)}" if tasks else ""))
+    return items
+
+
+def _tap_label(item: TapFrame, axis: str) -> tuple[int, int]:
+    if axis not in TAP_AXES:
+        raise ValueError(f"axis must be one of {TAP_AXES}, got {axis!r}")
+    return (item.x if axis != "y" else FIXED_COORDINATE, item.y if axis != "x" else FIXED_COORDINATE)
+
+
+def _tap_error(axis: str, predicted: tuple[int, int], label: tuple[int, int]) -> int:
+    dx, dy = abs(predicted[0] - label[0]), abs(predicted[1] - label[1])
+    return dx if axis == "x" else dy if axis == "y" else dx + dy
+
+
+def _tap_result(axis: str, predicted: list[tuple[int, int]], labels: list[tuple[int, int]], tasks: list[str],
+                prior: tuple[int, int]) -> TapProbeResult:
+    if axis not in TAP_AXES:
+        raise ValueError(f"axis must be one of {TAP_AXES}, got {axis!r}")
+    errors = np.array([_tap_error(axis, p, t) for p, t in zip(predicted, labels, strict=True)])
+    hits = errors <= TAP_TOLERANCE
+    constant = np.array([_tap_error(axis, prior, t) for t in labels]) <= TAP_TOLERANCE
+    per_task = {task: float(hits[[t == task for t in tasks]].mean()) for task in sorted(set(tasks))}
+    return TapProbeResult(axis, float(hits.mean()), float(np.median(errors)), len(set(predicted)), per_task,
+                          float(constant.mean()))
+
+
+def _split(items: Sequence[TapFrame], held_out: int) -> tuple[list[TapFrame], list[TapFrame]]:
+    if len(items) <= held_out:
+        raise ValueError(f"{len(items)} tap frames cannot spare {held_out} for held-out")
+    return list(items[:-held_out]), list(items[-held_out:])
+
+
+def tap_probe(model: GEAModel, items: Sequence[TapFrame], axis: str = "xy", updates: int = 600,
+              batch_size: int = 16, lr: float = 1e-3, held_out: int = 100, seed: int = 0) -> TapProbeResult:
+    """Fine-tune ``model`` (in place) on ``items``' first taps with the ``axis`` labels, then score
+    held-out greedy taps (the last ``held_out`` items; see the module docstring)."""
+    from gea_agent.mllm.policy import GEAPolicy
+
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    train, test = _split(items, held_out)
+    labels = [_tap_label(item, axis) for item in train]
+    optimizer = torch.optim.AdamW(model.parameters(), lr=lr)
+    model.train()
+    for _ in range(updates):
+        rows = rng.integers(0, len(train), batch_size)
+        sequences = [model.example(train[k].spec, train[k].instruction, np.zeros((1, 1, 1, 3), np.uint8),
+                                   ["tap {} {}".format(*labels[k])]) for k in rows]
+        loss = model(model.collate(sequences, [train[k].frame for k in rows]))
+        loss.backward()
+        optimizer.step()
+        optimizer.zero_grad()
+    model.eval()
+    recalibrate_visual_norm(model, [model.pixels([i.frame for i in train[k: k + 32]])[:, 0]
+                                    for k in range(0, min(len(train), 256), 32)])
+    policy = GEAPolicy(model)
+    slots = list(range(len(test)))
+    for slot, item in zip(slots, test, strict=True):
+        policy.start(slot, item.spec, item.instruction)
+    predicted = []
+    for action in policy.act(slots, [item.frame for item in test]):
+        words = str(action).split()
+        # a model may answer with another verb (type, press): no tap, an error beyond any tolerance
+        predicted.append((int(words[1]), int(words[2])) if words[0] == "tap" else (10_000, 10_000))
+    prior = collections.Counter(labels).most_common(1)[0][0]
+    return _tap_result(axis, predicted, [_tap_label(i, axis) for i in test], [i.task for i in test], prior)
+
+
+def tap_cnn_reference(items: Sequence[TapFrame], axis: str = "xy", updates: int = 600, batch_size: int = 16,
+                      lr: float = 1e-3, held_out: int = 100, seed: int = 0, grid: int = 50) -> TapProbeResult:
+    """The small CNN (two ``grid``-way heads, x and y; frames only, no instruction) on :func:`tap_probe`'s task."""
+    torch.manual_seed(seed)
+    train, test = _split(items, held_out)
+    net = reference_cnn(2 * grid)
+    x_train, x_test = unit_pixels([i.frame for i in train]), unit_pixels([i.frame for i in test])
+    labels = torch.tensor([_tap_label(i, axis) for i in train])
+    optimizer = torch.optim.Adam(net.parameters(), lr=lr)
+    generator = torch.Generator().manual_seed(seed)
+    for _ in range(updates):
+        rows = torch.randint(0, len(train), (batch_size,), generator=generator)
+        out = net(x_train[rows])
+        loss = (torch.nn.functional.cross_entropy(out[:, :grid], labels[rows, 0])
+                + torch.nn.functional.cross_entropy(out[:, grid:], labels[rows, 1]))
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    with torch.no_grad():
+        out = net(x_test)
+    predicted = list(zip(out[:, :grid].argmax(1).tolist(), out[:, grid:].argmax(1).tolist(), strict=True))
+    prior = collections.Counter(map(tuple, labels.tolist())).most_common(1)[0][0]
+    return _tap_result(axis, predicted, [_tap_label(i, axis) for i in test], [i.task for i in test], prior)
 
 
 # -- teacher-forced accuracy on held-out spans ---------------------------------------------------------------
