@@ -284,3 +284,18 @@ def test_the_cnn_reference_reads_a_horizontal_position_the_constant_cannot() -> 
         items.append(TapFrame(episode.spec, "do it", frame, "click-test", round((column + 4) * 49 / 63), 24))
     result = tap_cnn_reference(items, "x", updates=300, batch_size=32, held_out=100)
     assert result.constant_hit_rate < 0.3 and result.hit_rate > 0.6, result
+
+
+def test_batch_center_tokens_are_the_batch_tokens_centred_per_frame_and_survive_save_and_load(tmp_path) -> None:
+    text = train_bpe_tokenizer([prompt_text(PROBE_SPEC, "turn"), *PROBE_SPEC.text_actions], 300)
+    centred_model = GEAModel.build(GEAModel.build_config("test", visual_tokens="batch_center"), text, seed=0).eval()
+    batch_model = GEAModel.build(GEAModel.build_config("test", visual_tokens="batch"), text, seed=0).eval()
+    batch, _ = frames(4)
+    centred, plain = visual_tokens(centred_model, batch), visual_tokens(batch_model, batch)
+    assert plain.mean(1).abs().max() > 1e-2  # the shared offset that batch_center removes
+    assert centred.mean(1).abs().max() < 1e-4
+    assert torch.allclose(centred, plain - plain.mean(1, keepdim=True), atol=1e-5)
+    loaded = GEAModel.load(centred_model.save(tmp_path / "model"))
+    assert loaded.config.visual_tokens == "batch_center"
+    assert hasattr(loaded.backbone.model.multi_modal_projector, TOKEN_NORM)
+    assert torch.allclose(visual_tokens(loaded, batch), centred, atol=1e-5)

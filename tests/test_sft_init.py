@@ -224,3 +224,14 @@ def test_init_takes_a_tokenizer_that_extends_its_own_and_refuses_one_that_change
         with pytest.raises(ValueError, match=rf"--action-tokenizer .*{name} does not extend the action tokenizer "
                                              rf"of --init generalist \({why}"):
             with_init_settings(replace(settings, action_tokenizer=str(tmp_path / name)))
+
+
+def test_init_visual_tokens_centres_a_batch_checkpoint_and_refuses_other_modes(data, tmp_path):
+    # gea:babyai has "batch" tokens; --init-visual-tokens batch_center keeps its norm and centres each frame after it.
+    out = train(config(data, tmp_path / "run", init_visual_tokens="batch_center"), log=lambda *a: None)
+    model = GEAModel.load(out)
+    assert model.config.visual_tokens == "batch_center"
+    assert hasattr(model.backbone.model.multi_modal_projector, TOKEN_NORM)
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["config"]["visual_tokens"] == "batch_center"
+    with pytest.raises(ValueError, match="can be fine-tuned only to"):
+        train(config(data, tmp_path / "bad", init_visual_tokens="center"), log=lambda *a: None)

@@ -114,9 +114,16 @@ class VisualTokenNorm(nn.Module):
         return out.reshape(tokens.shape)
 
 
-# name -> the function applied to the projector's output of every frame ("batch": a VisualTokenNorm).
+# name -> the function applied to the projector's output of every frame ("batch": a VisualTokenNorm;
+# "batch_center": the VisualTokenNorm, then each frame's mean token subtracted). Why the second
+# (docs/gea.md, session 22): the norm's statistics are those of every domain's frames together, so
+# a domain whose frames all differ from that mean the same way (MiniWoB's white pages) keeps a
+# shared offset: within-frame token cosine 0.90 on MiniWoB, and GEA fine-tuned on its taps does not
+# read where an element is; centring each frame after the norm removes it (the frame summary at the
+# newline token still carries what the frame's mean said).
 VISUAL_TOKEN_MODES = {"none": None, "center": _center_frame_tokens, "standardize": _standardize_frame_tokens,
-                      "batch": VisualTokenNorm}
+                      "batch": VisualTokenNorm, "batch_center": VisualTokenNorm}
+NORMED_MODES = ("batch", "batch_center")  # the modes with a VisualTokenNorm (its statistics saved and calibrated)
 TOKEN_NORM = "gea_token_norm"  # the VisualTokenNorm's attribute name on the projector (and in the weights)
 
 
@@ -164,7 +171,8 @@ def apply_visual_token_mode(backbone: nn.Module, mode: str) -> None:
             weight = projector.linear_2.weight
             norm = VisualTokenNorm(backbone.config.text_config.hidden_size).to(weight.device, weight.dtype)
             projector.add_module(TOKEN_NORM, norm)
-        transform = getattr(projector, TOKEN_NORM)
+        norm = getattr(projector, TOKEN_NORM)
+        transform = norm if mode == "batch" else (lambda tokens: _center_frame_tokens(norm(tokens)))
     elif hasattr(projector, TOKEN_NORM):
         delattr(projector, TOKEN_NORM)
     if transform is not None:
@@ -331,7 +339,7 @@ def _load_with_extras(path: Path, stem: str, visual_tokens: str, dtype: torch.dt
     for shard in sorted(path.glob("*.safetensors")):
         saved.update(load_file(str(shard)))
     extras = {"embeddings.patch_embedding.": backbone.model.vision_tower.embeddings.patch_embedding}
-    if visual_tokens == "batch":
+    if visual_tokens in NORMED_MODES:
         extras[f"multi_modal_projector.{TOKEN_NORM}."] = getattr(backbone.model.multi_modal_projector, TOKEN_NORM)
     if frame_summary != "none":
         extras[f"{FRAME_SUMMARY}."] = getattr(backbone.model, FRAME_SUMMARY)
@@ -474,7 +482,7 @@ class GEAModel(nn.Module):
             raise FileNotFoundError(f"{directory} is not a GEA checkpoint (no {CONFIG_FILE})")
         config = GEAConfig.from_dict(json.loads((directory / CONFIG_FILE).read_text()))
         size = config.backbone
-        if size.vision_stem == "patch" and config.visual_tokens != "batch" and size.frame_summary == "none":
+        if size.vision_stem == "patch" and config.visual_tokens not in NORMED_MODES and size.frame_summary == "none":
             backbone = LlavaOnevisionForConditionalGeneration.from_pretrained(str(directory / BACKBONE_DIR),
                                                                               dtype=dtype)
         else:  # modules transformers does not know: build the architecture, then load every weight

@@ -43,7 +43,13 @@ with extra_imports("gea-sft"):  # torch, transformers, tokenizers: the 'agent' e
 
     from gea_agent.data import open_source
     from gea_agent.data.sampler import Span, SpanSampler
-    from gea_agent.mllm.model import VISUAL_TOKEN_MODES, GEAModel, recalibrate_visual_norm
+    from gea_agent.mllm.model import (
+        NORMED_MODES,
+        VISUAL_TOKEN_MODES,
+        GEAModel,
+        apply_visual_token_mode,
+        recalibrate_visual_norm,
+    )
     from gea_agent.mllm.prompt import prompt_text
     from gea_agent.mllm.text import train_bpe_tokenizer
 
@@ -73,6 +79,9 @@ class SFTConfig:
     # With --init: fine-tune at this context instead of the checkpoint's own (e.g. a context-1 model given a
     # frame history); the architecture does not depend on it, only the prompts do. None keeps the checkpoint's.
     init_context: int | None = None
+    # With --init: fine-tune with this visual-token mode instead of the checkpoint's; only "batch" ->
+    # "batch_center" (the norm and its statistics kept, each frame then centred), see INIT_TOKEN_MODES.
+    init_visual_tokens: str | None = None
     weights: str | None = None  # "paper" or "name=w,name=w"
     span_mode: str = "every_target"
     seed: int = 0
@@ -106,6 +115,7 @@ class SFTConfig:
 
 
 # Settings that define the model being built; with --init the checkpoint fixes them instead.
+INIT_TOKEN_MODES = {("batch", "batch_center")}  # (checkpoint's, --init-visual-tokens) pairs a fine-tune may make
 INIT_FIXED = ("action_tokenizer", "backbone", "context", "text_vocab", "image_size", "visual_tokens",
               "vision_stem", "frame_summary", "patch_size")
 
@@ -149,6 +159,12 @@ def with_init_settings(config: SFTConfig) -> SFTConfig:
         if config.init_context < 1:
             raise ValueError(f"--init-context must be >= 1, got {config.init_context}")
         fixed["context"] = config.init_context
+    if config.init_visual_tokens is not None and config.init_visual_tokens != model.visual_tokens:
+        if (model.visual_tokens, config.init_visual_tokens) not in INIT_TOKEN_MODES:
+            raise ValueError(f"--init-visual-tokens {config.init_visual_tokens}: a checkpoint with visual tokens "
+                             f"{model.visual_tokens!r} can be fine-tuned only to "
+                             f"{sorted(b for a, b in INIT_TOKEN_MODES if a == model.visual_tokens) or 'none'}")
+        fixed["visual_tokens"] = config.init_visual_tokens
     defaults = SFTConfig(data=[], out="")
     for name in INIT_FIXED:
         given = getattr(config, name)
@@ -176,6 +192,9 @@ def load_init(config: SFTConfig, sources: dict[str, Any]) -> GEAModel:
     model = GEAModel.load(init_checkpoint(config))
     if model.config.context != config.context:  # --init-context (with_init_settings put it in config.context)
         model.config = replace(model.config, context=config.context)
+    if model.config.visual_tokens != config.visual_tokens:  # --init-visual-tokens (checked by with_init_settings)
+        model.config = replace(model.config, visual_tokens=config.visual_tokens)
+        apply_visual_token_mode(model.backbone, config.visual_tokens)  # keeps the checkpoint's VisualTokenNorm
     if config.action_tokenizer:  # with_init_settings lets one through for a checkpoint without one or one it extends
         from gea_agent.tokenizer import ActionTokenizer
 
@@ -446,7 +465,7 @@ def train(config: SFTConfig, log: Any = print) -> Path:
                 window.clear()
             saving = step % config.save_every == 0 or step == config.steps
             validating = val_sampler is not None and (step % config.val_every == 0 or step == config.steps)
-            if (saving or validating) and unwrapped.config.visual_tokens == "batch":
+            if (saving or validating) and unwrapped.config.visual_tokens in NORMED_MODES:
                 calibrate(unwrapped, sampler, config.calibration_spans, config.batch_size)
             if validating:
                 entry.update(validate(unwrapped, val_sampler, config.val_samples, config.batch_size,
@@ -477,6 +496,9 @@ def parse_args(argv: list[str] | None) -> SFTConfig:
                         help="config name (test, tiny, llava-ov-0.5b) or a local LLaVA-OneVision checkpoint dir")
     parser.add_argument("--init-context", type=int, help="with --init: fine-tune at this context (frames in the "
                         "model's window) instead of the checkpoint's own")
+    parser.add_argument("--init-visual-tokens", choices=sorted(VISUAL_TOKEN_MODES),
+                        help="with --init: fine-tune with this visual-token mode (batch -> batch_center: centre each "
+                             "frame's tokens after the checkpoint's batch norm)")
     for name in ("steps", "batch_size", "grad_accum", "context", "seed", "text_vocab", "save_every", "val_every",
                  "calibration_spans", "val_samples", "log_every", "image_size", "patch_size"):
         parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=getattr(defaults, name))
