@@ -521,15 +521,25 @@ if [[ $STAGE == taps ]]; then  # session 22: why greedy GEA taps one place on Mi
   $BIN/gea-leaderboard run --agent gea:runs/gea/probe-mw-only-5x --benchmarks miniwob --episodes 10 "${LB[@]}" \
     --out runs/lb/probe-mw-only-5x-miniwob
   $BIN/gea-leaderboard paired runs/lb/probe-mw-only-5x-miniwob runs/lb/random-miniwob
-  # The generalist with MiniWoB's 200-a-task data at weight 3 (resumable: rerun the same command)
-  $BIN/gea-sft --init $A --action-tokenizer $A/action_tokenizer --data runs/data/babyai-train-128-17k \
+  # The same MiniWoB-only run with each frame centred after the batch norm (visual tokens batch_center)
+  $BIN/gea-sft --init $A --init-visual-tokens batch_center --action-tokenizer $A/action_tokenizer \
+    --data runs/data/miniwob-train-128-200 --val-data runs/data/miniwob-heldout-128 --steps 1500 --batch-size 16 \
+    --lr 1e-3 --warmup-fraction 0.02 --log-every 250 --save-every 500 --val-every 1500 \
+    --out runs/gea/probe-mw-only-5x-center
+  $BIN/gea-leaderboard step-accuracy --agent gea:runs/gea/probe-mw-only-5x-center \
+    --dataset runs/data/miniwob-test-128 --out runs/lb/probe-mw-only-5x-center-steps
+  # The generalist, MiniWoB's 200-a-task data at weight 3 (~3 h; resumable: rerun the same command). Session 22
+  # stopped this batch_center run at step 2,000 and its visual-tokens-batch twin (the same command without
+  # --init-visual-tokens, --out runs/gea/ft-miniwob5x) at 1,500
+  $BIN/gea-sft --init $A --init-visual-tokens batch_center --action-tokenizer $A/action_tokenizer \
+    --data runs/data/babyai-train-128-17k \
     runs/data/metaworld-train-128-5 runs/data/highway-train-128-25 runs/data/langr-train-128-1500 \
     runs/data/home_pick-train-128-vis250 runs/data/home_place-train-128-vis500 runs/data/home_nav-train-128-vis50 \
     runs/data/miniwob-train-128-200 \
     --val-data runs/data/babyai-heldout-128 runs/data/home_place-heldout-128-vis runs/data/miniwob-heldout-128 \
     --weights babyai=3,metaworld=1.5,highway=0.5,langr=0.5,home_pick=1.5,home_place=3,home_nav=0.5,miniwob=3 \
     --steps 10000 --batch-size 16 --lr 2e-4 --warmup-fraction 0.02 --log-every 250 --save-every 500 \
-    --val-every 2000 --out runs/gea/ft-miniwob5x
+    --val-every 2000 --out runs/gea/ft-center5x
 fi
 
 if [[ $STAGE == long ]]; then
