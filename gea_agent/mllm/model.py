@@ -118,9 +118,9 @@ class VisualTokenNorm(nn.Module):
 # "batch_center": the VisualTokenNorm, then each frame's mean token subtracted). Why the second
 # (docs/gea.md, session 22): the norm's statistics are those of every domain's frames together, so
 # a domain whose frames all differ from that mean the same way (MiniWoB's white pages) keeps a
-# shared offset: within-frame token cosine 0.90 on MiniWoB, and GEA fine-tuned on its taps does not
-# read where an element is; centring each frame after the norm removes it (the frame summary at the
-# newline token still carries what the frame's mean said).
+# shared offset: within-frame token cosine 0.90 on MiniWoB. Centring each frame after the norm
+# removes it (0.13) and a tap probe then reads a page's rows (0.53 -> 0.96), though on MiniWoB's whole
+# data it did not help; the frame summary at the newline token still carries the frame's mean.
 VISUAL_TOKEN_MODES = {"none": None, "center": _center_frame_tokens, "standardize": _standardize_frame_tokens,
                       "batch": VisualTokenNorm, "batch_center": VisualTokenNorm}
 NORMED_MODES = ("batch", "batch_center")  # the modes with a VisualTokenNorm (its statistics saved and calibrated)
