@@ -16,7 +16,8 @@
    the first taps of UI episodes (``--tap-tasks``), read where an element is? One fine-tune per
    ``--axes`` entry from the checkpoint (``x``: labels ``tap X 24``; ``y``: ``tap 24 Y``; ``xy``: the
    expert's taps), held-out greedy taps within 3 patches, beside the small CNN on the same frames
-   (``--cnn``) and the constant tap.
+   (``--cnn``) and the constant tap; ``--head``: the same fine-tune with linear heads on the LM state
+   in place of the digits; ``--split-digits``: the checkpoint's tokenizer made to split digits first.
 
 Usage:
     python benchmarks/gea_grounding.py --checkpoint checkpoints/gea-tiny --data runs/data/babyai-heldout-128
@@ -48,6 +49,7 @@ from gea_agent.mllm.diagnostics import (
     synthetic_frame,
     synthetic_probe,
     tap_cnn_reference,
+    tap_head_probe,
     tap_probe,
     teacher_forced,
     ui_tap_frames,
@@ -55,6 +57,7 @@ from gea_agent.mllm.diagnostics import (
     visual_token_stats,
     visual_tokens,
 )
+from gea_agent.mllm.text import split_digits
 
 
 def checkpoint_report(checkpoint: str, data: list[str], samples: int) -> None:
@@ -95,14 +98,26 @@ def cnn_reference(task: str, updates: int, batch_size: int, lr: float, train_fra
         return float((net(x[train_frames:]).argmax(1) == y[train_frames:]).float().mean())
 
 
+def load_for_taps(args: argparse.Namespace) -> GEAModel:
+    model = GEAModel.load(args.checkpoint)
+    if args.split_digits:
+        split_digits(model.text_tokenizer)
+    return model
+
+
 def tap_report(args: argparse.Namespace) -> None:
     items = ui_tap_frames(load_episodes(args.taps), args.tap_tasks.split(",") if args.tap_tasks else None)
     print(f"tap probe: {len(items)} first taps of {args.taps} ({args.tap_tasks or 'all tasks'}), the last 100 held out")
     for axis in args.axes.split(","):
         t0 = time.perf_counter()
-        result = tap_probe(GEAModel.load(args.checkpoint), items, axis, args.updates, args.batch_size, args.lr)
-        print(f"  {args.checkpoint} + {args.updates} updates of {args.batch_size}: {result} "
-              f"({time.perf_counter() - t0:.0f} s)")
+        result = tap_probe(load_for_taps(args), items, axis, args.updates, args.batch_size, args.lr)
+        print(f"  {args.checkpoint}{' (digits split)' if args.split_digits else ''} + {args.updates} updates of "
+              f"{args.batch_size}: {result} ({time.perf_counter() - t0:.0f} s)")
+        if args.head:
+            t0 = time.perf_counter()
+            result = tap_head_probe(load_for_taps(args), items, axis, args.updates, args.batch_size, args.lr)
+            print(f"  the same with linear heads on the LM state in place of the digits: {result} "
+                  f"({time.perf_counter() - t0:.0f} s)")
         if args.cnn:
             reference = tap_cnn_reference(items, axis, args.updates, args.batch_size, args.lr)
             print(f"  CNN reference, same updates: {reference}")
@@ -124,6 +139,11 @@ def main(argv: list[str] | None = None) -> int:
                         help="UI dataset directories for the tap probe (with --checkpoint)")
     parser.add_argument("--tap-tasks", help="comma-separated tasks of --taps to probe (none: all)")
     parser.add_argument("--axes", default="x,y,xy", help="tap probes to run: x, y, xy")
+    parser.add_argument("--split-digits", action="store_true",
+                        help="tap probe: make the checkpoint's text tokenizer split digits first (gea-sft's "
+                        "--init-split-digits)")
+    parser.add_argument("--head", action="store_true",
+                        help="tap probe: also read the coordinates with linear heads on the LM's hidden state")
     parser.add_argument("--backbone", default="tiny")
     parser.add_argument("--modes", default="none,center,standardize", help="visual-token modes to compare")
     parser.add_argument("--updates", type=int, default=500)

@@ -286,6 +286,25 @@ def test_the_cnn_reference_reads_a_horizontal_position_the_constant_cannot() -> 
     assert result.constant_hit_rate < 0.3 and result.hit_rate > 0.6, result
 
 
+def test_the_head_probe_reads_a_box_column_from_the_lm_state() -> None:
+    # Three places on a white page; the heads read the hidden state before the action, so a wrong
+    # position (a pad, the prompt's start) or a blind model would stay at the constant tap's 1/3.
+    from gea_agent.mllm.diagnostics import TapFrame, tap_head_probe
+
+    episode = _ui_episode(["tap 0 0"], "click-test")
+    text = train_bpe_tokenizer([prompt_text(episode.spec, "do it"), "tap 24 24"], 300)
+    model = GEAModel.build(GEAModel.build_config("test", frame_summary="cnn"), text, seed=0)
+    rng = np.random.default_rng(0)
+    items = []
+    for _ in range(260):
+        place = int(rng.integers(0, 3))
+        frame = np.full((64, 64, 3), 255, np.uint8)
+        frame[20:36, 4 + 20 * place: 20 + 20 * place] = 0
+        items.append(TapFrame(episode.spec, "do it", frame, "click-test", (6, 24, 42)[place], 24))
+    result = tap_head_probe(model, items, "x", updates=150, batch_size=16, held_out=60)
+    assert result.constant_hit_rate < 0.5 and result.hit_rate > 0.9, result
+
+
 def test_batch_center_tokens_are_the_batch_tokens_centred_per_frame_and_survive_save_and_load(tmp_path) -> None:
     text = train_bpe_tokenizer([prompt_text(PROBE_SPEC, "turn"), *PROBE_SPEC.text_actions], 300)
     centred_model = GEAModel.build(GEAModel.build_config("test", visual_tokens="batch_center"), text, seed=0).eval()

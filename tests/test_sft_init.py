@@ -235,3 +235,19 @@ def test_init_visual_tokens_centres_a_batch_checkpoint_and_refuses_other_modes(d
     assert json.loads((tmp_path / "run" / "run.json").read_text())["config"]["visual_tokens"] == "batch_center"
     with pytest.raises(ValueError, match="can be fine-tuned only to"):
         train(config(data, tmp_path / "bad", init_visual_tokens="center"), log=lambda *a: None)
+
+
+def test_init_split_digits_respells_numbers_and_the_fine_tuned_checkpoint_keeps_it(data, tmp_path):
+    from gea_agent.mllm.text import splits_digits
+
+    base = GEAModel.load(resolve_checkpoint("gea", "babyai"))
+    assert not splits_digits(base.text_tokenizer)  # its merges spell " 24" as " 2" "4" and " 37" as " " "3" "7"
+    out = train(config(data, tmp_path / "run", init_split_digits=True), log=lambda *a: None)
+    model = GEAModel.load(out)
+    assert splits_digits(model.text_tokenizer)
+    assert model.text_tokenizer.get_vocab() == base.text_tokenizer.get_vocab()
+    instruction = "go to the red ball"  # the BabyAI data's texts have no digits: their ids are unchanged
+    assert model.prompts.encode_text(instruction) == base.prompts.encode_text(instruction)
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["config"]["init_split_digits"] is True
+    with pytest.raises(ValueError, match="needs --init"):
+        train(config(data, tmp_path / "bad", init=None, init_split_digits=True), log=lambda *a: None)

@@ -17,7 +17,9 @@ shared component that the LM's RMSNorm cannot remove, and once hid a total colla
   Fine-tunes on the first taps of UI episodes with one coordinate of the label held constant
   (``axis="x"``: the label is ``tap X 24``; ``"y"``: ``tap 24 Y``; ``"xy"``: the expert's tap) and
   scores held-out greedy taps within 3 patches (L1). :func:`tap_cnn_reference` is the same task
-  for the small CNN.
+  for the small CNN; :func:`tap_head_probe` the same model with a 50-way linear head per coordinate
+  on the LM's hidden state in place of the spelled-out digits: is the place in the state, however the
+  tokenizer spells it? (Session 23: 0.84 on click-test's columns where the digits read 0.40.)
 - :func:`teacher_forced`: the greedy constrained prediction of the last action of held-out spans
   against the majority-action rate of those targets: a model that plays the action prior scores
   the majority rate.
@@ -341,6 +343,48 @@ def tap_probe(model: GEAModel, items: Sequence[TapFrame], axis: str = "xy", upda
         # a model may answer with another verb (type, press): no tap, an error beyond any tolerance
         predicted.append((int(words[1]), int(words[2])) if words[0] == "tap" else (10_000, 10_000))
     prior = collections.Counter(labels).most_common(1)[0][0]
+    return _tap_result(axis, predicted, [_tap_label(i, axis) for i in test], [i.task for i in test], prior)
+
+
+def tap_head_probe(model: GEAModel, items: Sequence[TapFrame], axis: str = "xy", updates: int = 600,
+                   batch_size: int = 16, lr: float = 1e-3, held_out: int = 100, seed: int = 0,
+                   grid: int = 50) -> TapProbeResult:
+    """:func:`tap_probe` with ``grid``-way linear heads (x, y) on the LM's hidden state where the action's
+    first token is predicted, trained with ``model`` (in place): what the state holds, not how it is spelled."""
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    train, test = _split(items, held_out)
+    heads = torch.nn.Linear(model.backbone.config.text_config.hidden_size, 2 * grid)
+    optimizer = torch.optim.AdamW([*model.parameters(), *heads.parameters()], lr=lr)
+    probed = [k for k, name in enumerate("xy") if name in axis]
+
+    def logits(batch_items: Sequence[TapFrame]) -> torch.Tensor:
+        # any tap as the label: only the position before the action's first token is read
+        sequences = [model.example(i.spec, i.instruction, np.zeros((1, 1, 1, 3), np.uint8),
+                                   [f"tap {FIXED_COORDINATE} {FIXED_COORDINATE}"]) for i in batch_items]
+        batch = model.collate(sequences, [i.frame for i in batch_items])
+        before_action = (batch["labels"] != -100).int().argmax(1) - 1
+        hidden = model.hidden_states(batch)[torch.arange(len(batch_items)), before_action.to(model.device)]
+        return heads(hidden.float()).reshape(len(batch_items), 2, grid)
+
+    model.train()
+    for _ in range(updates):
+        batch_items = [train[k] for k in rng.integers(0, len(train), batch_size)]
+        targets = torch.tensor([_tap_label(i, axis) for i in batch_items])
+        out = logits(batch_items)
+        loss = sum(torch.nn.functional.cross_entropy(out[:, k], targets[:, k]) for k in probed)
+        loss.backward()
+        optimizer.step()
+        optimizer.zero_grad()
+    model.eval()
+    recalibrate_visual_norm(model, [model.pixels([i.frame for i in train[k: k + 32]])[:, 0]
+                                    for k in range(0, min(len(train), 256), 32)])
+    with torch.no_grad():
+        out = torch.cat([logits(test[k: k + 32]) for k in range(0, len(test), 32)])
+    best = out.argmax(2).tolist()
+    predicted = [(b[0] if 0 in probed else FIXED_COORDINATE, b[1] if 1 in probed else FIXED_COORDINATE)
+                 for b in best]
+    prior = collections.Counter(_tap_label(i, axis) for i in train).most_common(1)[0][0]
     return _tap_result(axis, predicted, [_tap_label(i, axis) for i in test], [i.task for i in test], prior)
 
 

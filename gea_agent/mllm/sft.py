@@ -82,6 +82,10 @@ class SFTConfig:
     # With --init: fine-tune with this visual-token mode instead of the checkpoint's; only "batch" ->
     # "batch_center" (the norm and its statistics kept, each frame then centred), see INIT_TOKEN_MODES.
     init_visual_tokens: str | None = None
+    # With --init: make the checkpoint's text tokenizer split digits one by one (gea_agent.mllm.text.split_digits;
+    # tiny checkpoints before session 23 spell a UI tap's " 24" and " 37" differently). Ids stay; the saved
+    # checkpoint keeps the splitting tokenizer.
+    init_split_digits: bool = False
     weights: str | None = None  # "paper" or "name=w,name=w"
     span_mode: str = "every_target"
     seed: int = 0
@@ -135,6 +139,8 @@ def with_init_settings(config: SFTConfig) -> SFTConfig:
     checkpoint's is refused: the checkpoint decides it.
     """
     if not config.init:
+        if config.init_split_digits:
+            raise ValueError("--init-split-digits needs --init: a model built here already splits digits")
         return config
     from gea_agent.mllm.model import ACTION_TOKENIZER_DIR, CONFIG_FILE, GEAConfig
 
@@ -195,6 +201,10 @@ def load_init(config: SFTConfig, sources: dict[str, Any]) -> GEAModel:
     if model.config.visual_tokens != config.visual_tokens:  # --init-visual-tokens (checked by with_init_settings)
         model.config = replace(model.config, visual_tokens=config.visual_tokens)
         apply_visual_token_mode(model.backbone, config.visual_tokens)  # keeps the checkpoint's VisualTokenNorm
+    if config.init_split_digits:
+        from gea_agent.mllm.text import split_digits
+
+        split_digits(model.text_tokenizer)  # model.prompts encodes with the same object
     if config.action_tokenizer:  # with_init_settings lets one through for a checkpoint without one or one it extends
         from gea_agent.tokenizer import ActionTokenizer
 
@@ -499,6 +509,9 @@ def parse_args(argv: list[str] | None) -> SFTConfig:
     parser.add_argument("--init-visual-tokens", choices=sorted(VISUAL_TOKEN_MODES),
                         help="with --init: fine-tune with this visual-token mode (batch -> batch_center: centre each "
                              "frame's tokens after the checkpoint's batch norm)")
+    parser.add_argument("--init-split-digits", action="store_true",
+                        help="with --init: make the checkpoint's text tokenizer give every digit its own token (as "
+                        "Qwen2 and tiny models built since session 23 do), so a tap's coordinates are spelled one way")
     for name in ("steps", "batch_size", "grad_accum", "context", "seed", "text_vocab", "save_every", "val_every",
                  "calibration_spans", "val_samples", "log_every", "image_size", "patch_size"):
         parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=getattr(defaults, name))

@@ -20,19 +20,62 @@ IMAGE = "<image>"
 SPECIAL_TOKENS = (PAD, EOS, VIDEO, IMAGE)
 
 
-def train_bpe_tokenizer(texts: Iterable[str], vocab_size: int = 2048) -> Any:
-    """A ``PreTrainedTokenizerFast`` with byte-level BPE merges learned from ``texts``."""
+def _pre_tokenizer(split_digits: bool) -> Any:
+    from tokenizers import pre_tokenizers
+
+    byte_level = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    if not split_digits:
+        return byte_level
+    return pre_tokenizers.Sequence([pre_tokenizers.Digits(individual_digits=True), byte_level])
+
+
+def train_bpe_tokenizer(texts: Iterable[str], vocab_size: int = 2048, split_digits: bool = True) -> Any:
+    """A ``PreTrainedTokenizerFast`` with byte-level BPE merges learned from ``texts``.
+
+    ``split_digits``: every digit is its own token and the space before a number its own, as in
+    Qwen2's tokenizer (LLaVA-OV's). Why (docs/gea.md, session 23): without it the merges of a small
+    corpus make ``" 24"`` the tokens ``" 2" "4"`` but ``" 37"`` the tokens ``" " "3" "7"``, so a UI
+    tap's column is spelled two ways depending on its first digit, and a tap probe's held-out
+    column hit rate was 0.40 (the prior's 0.27) where a linear head on the same hidden state read 0.84.
+    """
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
     from transformers import PreTrainedTokenizerFast
 
     tokenizer = Tokenizer(models.BPE())
-    tokenizer.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    tokenizer.pre_tokenizer = _pre_tokenizer(split_digits)
     tokenizer.decoder = decoders.ByteLevel()
     trainer = trainers.BpeTrainer(vocab_size=vocab_size, special_tokens=list(SPECIAL_TOKENS), show_progress=False,
                                   initial_alphabet=pre_tokenizers.ByteLevel.alphabet())
     tokenizer.train_from_iterator(list(texts), trainer)
     return PreTrainedTokenizerFast(tokenizer_object=tokenizer, pad_token=PAD, eos_token=EOS,
                                    extra_special_tokens={"video_token": VIDEO, "image_token": IMAGE})
+
+
+DIGIT_CHECK = "tap 24 37 type 1905"
+
+
+def splits_digits(tokenizer: Any) -> bool:
+    """Whether ``tokenizer`` gives every digit its own token (Qwen2's and new tiny tokenizers do)."""
+    tokens = tokenizer.convert_ids_to_tokens(tokenizer.encode(DIGIT_CHECK, add_special_tokens=False))
+    digits = [t for t in tokens if any(c.isdigit() for c in t)]
+    return len(digits) == sum(c.isdigit() for c in DIGIT_CHECK) and all(len(t) == 1 for t in digits)
+
+
+def split_digits(tokenizer: Any) -> bool:
+    """Make a byte-level BPE ``tokenizer`` (a tiny checkpoint's, trained before session 23) split digits
+    as :func:`train_bpe_tokenizer` now does, in place. The vocabulary and every id stay; only texts with
+    digits encode differently (into tokens that already exist: the ten digits and the space), and a merge
+    such as ``" 2"`` is no longer produced. Returns False when it already splits them (nothing to do)."""
+    if splits_digits(tokenizer):
+        return False
+    backend = getattr(tokenizer, "_tokenizer", None)
+    if backend is None or type(backend.pre_tokenizer).__name__ != "ByteLevel":
+        raise ValueError(f"split_digits: {type(tokenizer).__name__} is not a byte-level BPE tokenizer with a "
+                         f"ByteLevel pre-tokenizer (has {getattr(backend, 'pre_tokenizer', None)!r})")
+    backend.pre_tokenizer = _pre_tokenizer(True)
+    if not splits_digits(tokenizer):
+        raise ValueError("split_digits: the tokenizer still merges digits (its vocabulary lacks a single digit?)")
+    return True
 
 
 def load_text_tokenizer(path: str | Path) -> Any:
