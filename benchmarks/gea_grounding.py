@@ -109,15 +109,17 @@ def tap_report(args: argparse.Namespace) -> None:
     items = ui_tap_frames(load_episodes(args.taps), args.tap_tasks.split(",") if args.tap_tasks else None)
     print(f"tap probe: {len(items)} first taps of {args.taps} ({args.tap_tasks or 'all tasks'}), the last 100 held out")
     for axis in args.axes.split(","):
-        t0 = time.perf_counter()
-        result = tap_probe(load_for_taps(args), items, axis, args.updates, args.batch_size, args.lr)
-        print(f"  {args.checkpoint}{' (digits split)' if args.split_digits else ''} + {args.updates} updates of "
-              f"{args.batch_size}: {result} ({time.perf_counter() - t0:.0f} s)")
-        if args.head:
+        for seed in map(int, args.seeds.split(",")):
             t0 = time.perf_counter()
-            result = tap_head_probe(load_for_taps(args), items, axis, args.updates, args.batch_size, args.lr)
-            print(f"  the same with linear heads on the LM state in place of the digits: {result} "
-                  f"({time.perf_counter() - t0:.0f} s)")
+            result = tap_probe(load_for_taps(args), items, axis, args.updates, args.batch_size, args.lr, seed=seed)
+            print(f"  {args.checkpoint}{' (digits split)' if args.split_digits else ''} + {args.updates} updates of "
+                  f"{args.batch_size}, seed {seed}: {result} ({time.perf_counter() - t0:.0f} s)")
+            if args.head:
+                t0 = time.perf_counter()
+                result = tap_head_probe(GEAModel.load(args.checkpoint), items, axis, args.updates, args.batch_size,
+                                        args.lr, seed=seed)
+                print(f"  the same with linear heads on the LM state in place of the digits, seed {seed}: {result} "
+                      f"({time.perf_counter() - t0:.0f} s)")
         if args.cnn:
             reference = tap_cnn_reference(items, axis, args.updates, args.batch_size, args.lr)
             print(f"  CNN reference, same updates: {reference}")
@@ -142,6 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--split-digits", action="store_true",
                         help="tap probe: make the checkpoint's text tokenizer split digits first (gea-sft's "
                         "--init-split-digits)")
+    parser.add_argument("--seeds", default="0", help="tap probe: comma-separated seeds (the fine-tune's batches)")
     parser.add_argument("--head", action="store_true",
                         help="tap probe: also read the coordinates with linear heads on the LM's hidden state")
     parser.add_argument("--backbone", default="tiny")

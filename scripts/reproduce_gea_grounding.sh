@@ -542,6 +542,40 @@ if [[ $STAGE == taps ]]; then  # session 22: why greedy GEA taps one place on Mi
     --val-every 2000 --out runs/gea/ft-center5x
 fi
 
+if [[ $STAGE == digits ]]; then  # session 23: the tiny tokenizer spelled a tap's column two ways (needs taps' data)
+  A=runs/gea/ft-miniwob
+  TAPS=(runs/data/miniwob-train-128-200 runs/data/miniwob-train-128-40 runs/data/miniwob-heldout-128)
+  # click-test's button column, three seeds: the checkpoint's tokenizer (+ the linear heads), then digits split
+  $BIN/python benchmarks/gea_grounding.py --checkpoint $A --taps "${TAPS[@]}" --tap-tasks click-test --axes x \
+    --updates 600 --batch-size 16 --seeds 0,1,2 --head     # ~4 min a fine-tune on a free core
+  $BIN/python benchmarks/gea_grounding.py --checkpoint $A --taps "${TAPS[@]}" --tap-tasks click-test --axes x \
+    --updates 600 --batch-size 16 --seeds 0,1,2 --split-digits
+  # focus-text + click-test, x, digits split, with the heads (session 22's mixture)
+  $BIN/python benchmarks/gea_grounding.py --checkpoint $A --taps "${TAPS[@]}" --tap-tasks focus-text,click-test \
+    --axes x --updates 600 --batch-size 16 --split-digits --head
+  # the generalist of the taps stage (runs/gea/ft-miniwob5x) again with --init-split-digits: the only difference
+  $BIN/gea-sft --init $A --init-split-digits --action-tokenizer $A/action_tokenizer --data runs/data/babyai-train-128-17k \
+    runs/data/metaworld-train-128-5 runs/data/highway-train-128-25 runs/data/langr-train-128-1500 \
+    runs/data/home_pick-train-128-vis250 runs/data/home_place-train-128-vis500 runs/data/home_nav-train-128-vis50 \
+    runs/data/miniwob-train-128-200 \
+    --val-data runs/data/babyai-heldout-128 runs/data/home_place-heldout-128-vis runs/data/miniwob-heldout-128 \
+    --weights babyai=3,metaworld=1.5,highway=0.5,langr=0.5,home_pick=1.5,home_place=3,home_nav=0.5,miniwob=3 \
+    --steps 10000 --batch-size 16 --lr 2e-4 --warmup-fraction 0.02 --log-every 250 --save-every 500 \
+    --val-every 2000 --out runs/gea/ft-digits5x       # ~60 min beside another job
+  LB=(--split test --batch-size 10 --video-episodes 0)
+  for run in ft-miniwob5x ft-digits5x; do
+    $BIN/gea-leaderboard step-accuracy --agent gea:runs/gea/$run --dataset runs/data/miniwob-test-128 \
+      --out runs/lb/$run-steps
+  done
+  $BIN/gea-leaderboard run --agent gea:runs/gea/ft-miniwob5x --benchmarks miniwob --episodes 10 --workers 1 "${LB[@]}" \
+    --out runs/lb/ft-miniwob5x-miniwob
+  $BIN/gea-leaderboard run --agent gea:runs/gea/ft-digits5x --benchmarks miniwob --episodes 10 --workers 2 "${LB[@]}" \
+    --out runs/lb/ft-digits5x-miniwob
+  for base in random-miniwob ft-miniwob-miniwob ft-miniwob5x-miniwob; do
+    $BIN/gea-leaderboard paired runs/lb/ft-digits5x-miniwob runs/lb/$base
+  done
+fi
+
 if [[ $STAGE == long ]]; then
   $BIN/gea-sft --data runs/data/babyai-train-128 --val-data runs/data/babyai-heldout-128 "${COMMON[@]}" \
     --vision-stem conv --steps 40000 --lr 2e-3 --warmup-fraction 0.01 --val-every 500 --val-samples 256 \
