@@ -310,6 +310,13 @@ def _split(items: Sequence[TapFrame], held_out: int) -> tuple[list[TapFrame], li
     return list(items[:-held_out]), list(items[-held_out:])
 
 
+def _to_eval(model: GEAModel, train: Sequence[TapFrame]) -> None:
+    """Eval mode, the visual-token norm's statistics those of (up to 256 of) the probe's training frames."""
+    model.eval()
+    recalibrate_visual_norm(model, [model.pixels([i.frame for i in train[k: k + 32]])[:, 0]
+                                    for k in range(0, min(len(train), 256), 32)])
+
+
 def tap_probe(model: GEAModel, items: Sequence[TapFrame], axis: str = "xy", updates: int = 600,
               batch_size: int = 16, lr: float = 1e-3, held_out: int = 100, seed: int = 0) -> TapProbeResult:
     """Fine-tune ``model`` (in place) on ``items``' first taps with the ``axis`` labels, then score
@@ -330,9 +337,7 @@ def tap_probe(model: GEAModel, items: Sequence[TapFrame], axis: str = "xy", upda
         loss.backward()
         optimizer.step()
         optimizer.zero_grad()
-    model.eval()
-    recalibrate_visual_norm(model, [model.pixels([i.frame for i in train[k: k + 32]])[:, 0]
-                                    for k in range(0, min(len(train), 256), 32)])
+    _to_eval(model, train)
     policy = GEAPolicy(model)
     slots = list(range(len(test)))
     for slot, item in zip(slots, test, strict=True):
@@ -376,9 +381,7 @@ def tap_head_probe(model: GEAModel, items: Sequence[TapFrame], axis: str = "xy",
         loss.backward()
         optimizer.step()
         optimizer.zero_grad()
-    model.eval()
-    recalibrate_visual_norm(model, [model.pixels([i.frame for i in train[k: k + 32]])[:, 0]
-                                    for k in range(0, min(len(train), 256), 32)])
+    _to_eval(model, train)
     with torch.no_grad():
         out = torch.cat([logits(test[k: k + 32]) for k in range(0, len(test), 32)])
     best = out.argmax(2).tolist()
