@@ -574,6 +574,14 @@ if [[ $STAGE == digits ]]; then  # session 23: the tiny tokenizer spelled a tap'
   for base in random-miniwob ft-miniwob-miniwob ft-miniwob5x-miniwob; do
     $BIN/gea-leaderboard paired runs/lb/ft-digits5x-miniwob runs/lb/$base
   done
+  # Next (started at the end of session 23, resumable; ~0.5 s an update): MiniWoB alone with digits split and 4x
+  # session 22's updates, ~4,400 spans a task, against probe-mw-only-5x (1,500 updates, 21.4 online)
+  $BIN/gea-sft --init $A --init-split-digits --action-tokenizer $A/action_tokenizer --data runs/data/miniwob-train-128-200 \
+    --val-data runs/data/miniwob-heldout-128 --steps 6000 --batch-size 16 --lr 1e-3 --warmup-fraction 0.02 \
+    --log-every 250 --save-every 500 --val-every 6000 --out runs/gea/probe-mw-only-digits-6k
+  $BIN/gea-leaderboard run --agent gea:runs/gea/probe-mw-only-digits-6k --benchmarks miniwob --episodes 10 --workers 2 \
+    "${LB[@]}" --out runs/lb/probe-mw-only-digits-6k-miniwob
+  $BIN/gea-leaderboard paired runs/lb/probe-mw-only-digits-6k-miniwob runs/lb/random-miniwob
 fi
 
 if [[ $STAGE == long ]]; then
