@@ -19,7 +19,8 @@ shared component that the LM's RMSNorm cannot remove, and once hid a total colla
   scores held-out greedy taps within 3 patches (L1). :func:`tap_cnn_reference` is the same task
   for the small CNN; :func:`tap_head_probe` the same model with a 50-way linear head per coordinate
   on the LM's hidden state in place of the spelled-out digits: is the place in the state, however the
-  tokenizer spells it? (Session 23: 0.84 on click-test's columns where the digits read 0.40.)
+  tokenizer spells it? (Session 23, click-test's columns, mean of three seeds: 0.68, where the digits
+  read 0.29 as the tiny tokenizer spelled them and 0.52 split one by one.)
 - :func:`teacher_forced`: the greedy constrained prediction of the last action of held-out spans
   against the majority-action rate of those targets: a model that plays the action prior scores
   the majority rate.

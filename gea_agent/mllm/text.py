@@ -35,8 +35,9 @@ def train_bpe_tokenizer(texts: Iterable[str], vocab_size: int = 2048, split_digi
     ``split_digits``: every digit is its own token and the space before a number its own, as in
     Qwen2's tokenizer (LLaVA-OV's). Why (docs/gea.md, session 23): without it the merges of a small
     corpus make ``" 24"`` the tokens ``" 2" "4"`` but ``" 37"`` the tokens ``" " "3" "7"``, so a UI
-    tap's column is spelled two ways depending on its first digit, and a tap probe's held-out
-    column hit rate was 0.40 (the prior's 0.27) where a linear head on the same hidden state read 0.84.
+    tap's column is spelled two ways depending on its first digit. A tap probe of click-test's column
+    (three seeds, the prior 0.27) read 0.40 / 0.28 / 0.20 with those merges, 0.78 / 0.28 / 0.49 with the
+    digits split, and 0.74 / 0.52 / 0.78 through linear heads on the same hidden state.
     """
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
     from transformers import PreTrainedTokenizerFast
