@@ -553,6 +553,8 @@ if [[ $STAGE == digits ]]; then  # session 23: the tiny tokenizer spelled a tap'
   # focus-text + click-test, x, digits split, with the heads (session 22's mixture)
   $BIN/python benchmarks/gea_grounding.py --checkpoint $A --taps "${TAPS[@]}" --tap-tasks focus-text,click-test \
     --axes x --updates 600 --batch-size 16 --split-digits --head
+  $BIN/python benchmarks/gea_grounding.py --checkpoint $A --taps "${TAPS[@]}" --tap-tasks focus-text,click-test \
+    --axes x --updates 2000 --batch-size 16 --split-digits   # session 22's 2,000-update x probe, digits split
   # the generalist of the taps stage (runs/gea/ft-miniwob5x) again with --init-split-digits: the only difference
   $BIN/gea-sft --init $A --init-split-digits --action-tokenizer $A/action_tokenizer --data runs/data/babyai-train-128-17k \
     runs/data/metaworld-train-128-5 runs/data/highway-train-128-25 runs/data/langr-train-128-1500 \
