@@ -11,6 +11,20 @@ export MUJOCO_GL=${MUJOCO_GL:-egl}
 STAGE=${1:-all}
 SIX=GoToRedBallGrey,GoToRedBall,GoToObj,GoToLocalS8N7,OpenDoorColor,PickupLoc
 
+miniwob5x_generalist() {  # OUT [gea-sft flags]: session 21's model + MiniWoB's 200 a task at weight 3 (sessions 22-23)
+  local init=runs/gea/ft-miniwob out=$1
+  shift
+  $BIN/gea-sft --init $init --action-tokenizer $init/action_tokenizer "$@" \
+    --data runs/data/babyai-train-128-17k \
+    runs/data/metaworld-train-128-5 runs/data/highway-train-128-25 runs/data/langr-train-128-1500 \
+    runs/data/home_pick-train-128-vis250 runs/data/home_place-train-128-vis500 runs/data/home_nav-train-128-vis50 \
+    runs/data/miniwob-train-128-200 \
+    --val-data runs/data/babyai-heldout-128 runs/data/home_place-heldout-128-vis runs/data/miniwob-heldout-128 \
+    --weights babyai=3,metaworld=1.5,highway=0.5,langr=0.5,home_pick=1.5,home_place=3,home_nav=0.5,miniwob=3 \
+    --steps 10000 --batch-size 16 --lr 2e-4 --warmup-fraction 0.02 --log-every 250 --save-every 500 \
+    --val-every 2000 --out "$out"
+}
+
 replay_data() {  # the generalist's domains, smaller than session 11's sets (sessions 15 and 19)
   local highway=highway-fast,merge,roundabout,intersection
   $BIN/gea-collect --benchmark babyai --split train --episodes 300 --render-size 128 --workers 1 --chunk-size 100 \
@@ -529,17 +543,9 @@ if [[ $STAGE == taps ]]; then  # session 22: why greedy GEA taps one place on Mi
   $BIN/gea-leaderboard step-accuracy --agent gea:runs/gea/probe-mw-only-5x-center \
     --dataset runs/data/miniwob-test-128 --out runs/lb/probe-mw-only-5x-center-steps
   # The generalist, MiniWoB's 200-a-task data at weight 3 (~3 h; resumable: rerun the same command). Session 22
-  # stopped this batch_center run at step 2,000 and its visual-tokens-batch twin (the same command without
-  # --init-visual-tokens, --out runs/gea/ft-miniwob5x) at 1,500
-  $BIN/gea-sft --init $A --init-visual-tokens batch_center --action-tokenizer $A/action_tokenizer \
-    --data runs/data/babyai-train-128-17k \
-    runs/data/metaworld-train-128-5 runs/data/highway-train-128-25 runs/data/langr-train-128-1500 \
-    runs/data/home_pick-train-128-vis250 runs/data/home_place-train-128-vis500 runs/data/home_nav-train-128-vis50 \
-    runs/data/miniwob-train-128-200 \
-    --val-data runs/data/babyai-heldout-128 runs/data/home_place-heldout-128-vis runs/data/miniwob-heldout-128 \
-    --weights babyai=3,metaworld=1.5,highway=0.5,langr=0.5,home_pick=1.5,home_place=3,home_nav=0.5,miniwob=3 \
-    --steps 10000 --batch-size 16 --lr 2e-4 --warmup-fraction 0.02 --log-every 250 --save-every 500 \
-    --val-every 2000 --out runs/gea/ft-center5x
+  # stopped this batch_center run at step 2,000 and its visual-tokens-batch twin (`miniwob5x_generalist
+  # runs/gea/ft-miniwob5x`, session 23 finished it) at 1,500
+  miniwob5x_generalist runs/gea/ft-center5x --init-visual-tokens batch_center
 fi
 
 if [[ $STAGE == digits ]]; then  # session 23: the tiny tokenizer spelled a tap's column two ways (needs taps' data)
@@ -556,14 +562,7 @@ if [[ $STAGE == digits ]]; then  # session 23: the tiny tokenizer spelled a tap'
   $BIN/python benchmarks/gea_grounding.py --checkpoint $A --taps "${TAPS[@]}" --tap-tasks focus-text,click-test \
     --axes x --updates 2000 --batch-size 16 --split-digits   # session 22's 2,000-update x probe, digits split
   # the generalist of the taps stage (runs/gea/ft-miniwob5x) again with --init-split-digits: the only difference
-  $BIN/gea-sft --init $A --init-split-digits --action-tokenizer $A/action_tokenizer --data runs/data/babyai-train-128-17k \
-    runs/data/metaworld-train-128-5 runs/data/highway-train-128-25 runs/data/langr-train-128-1500 \
-    runs/data/home_pick-train-128-vis250 runs/data/home_place-train-128-vis500 runs/data/home_nav-train-128-vis50 \
-    runs/data/miniwob-train-128-200 \
-    --val-data runs/data/babyai-heldout-128 runs/data/home_place-heldout-128-vis runs/data/miniwob-heldout-128 \
-    --weights babyai=3,metaworld=1.5,highway=0.5,langr=0.5,home_pick=1.5,home_place=3,home_nav=0.5,miniwob=3 \
-    --steps 10000 --batch-size 16 --lr 2e-4 --warmup-fraction 0.02 --log-every 250 --save-every 500 \
-    --val-every 2000 --out runs/gea/ft-digits5x       # ~60 min beside another job
+  miniwob5x_generalist runs/gea/ft-digits5x --init-split-digits   # ~60-90 min beside another job
   LB=(--split test --batch-size 10 --video-episodes 0)
   for run in ft-miniwob5x ft-digits5x; do
     $BIN/gea-leaderboard step-accuracy --agent gea:runs/gea/$run --dataset runs/data/miniwob-test-128 \
