@@ -624,6 +624,9 @@ if [[ $STAGE == digits ]]; then  # session 23: the tiny tokenizer spelled a tap'
     $BIN/gea-leaderboard step-accuracy --agent gea:runs/gea/$run --dataset runs/data/miniwob-test-128 \
       --out runs/lb/$run-steps
   done
+  $BIN/gea-leaderboard run --agent gea:runs/gea/probe6k-replay --benchmarks babyai --tasks $SIX --episodes 20 --workers 1 "${LB[@]}" \
+    --out runs/lb/probe6k-replay-six20
+  $BIN/gea-leaderboard paired runs/lb/probe6k-replay-six20 runs/lb/ft-miniwob-babyai17
 fi
 
 if [[ $STAGE == long ]]; then
