@@ -11,8 +11,10 @@ export MUJOCO_GL=${MUJOCO_GL:-egl}
 STAGE=${1:-all}
 SIX=GoToRedBallGrey,GoToRedBall,GoToObj,GoToLocalS8N7,OpenDoorColor,PickupLoc
 
-generalist_mixture() {  # INIT MINIWOB_WEIGHT [gea-sft flags]: every domain of the generalist, MiniWoB's 200 a task
-  local init=$1 miniwob=$2
+# session 21's shares of the domains other than MiniWoB
+SHARES21=babyai=3,metaworld=1.5,highway=0.5,langr=0.5,home_pick=1.5,home_place=3,home_nav=0.5
+generalist_mixture() {  # INIT WEIGHTS [gea-sft flags]: every domain of the generalist, MiniWoB's 200 a task
+  local init=$1 weights=$2
   shift 2
   $BIN/gea-sft --init $init --action-tokenizer $init/action_tokenizer "$@" \
     --data runs/data/babyai-train-128-17k \
@@ -20,14 +22,13 @@ generalist_mixture() {  # INIT MINIWOB_WEIGHT [gea-sft flags]: every domain of t
     runs/data/home_pick-train-128-vis250 runs/data/home_place-train-128-vis500 runs/data/home_nav-train-128-vis50 \
     runs/data/miniwob-train-128-200 \
     --val-data runs/data/babyai-heldout-128 runs/data/home_place-heldout-128-vis runs/data/miniwob-heldout-128 \
-    --weights babyai=3,metaworld=1.5,highway=0.5,langr=0.5,home_pick=1.5,home_place=3,home_nav=0.5,miniwob=$miniwob \
-    --batch-size 16 --warmup-fraction 0.02 --log-every 250 --save-every 500
+    --weights $weights --batch-size 16 --warmup-fraction 0.02 --log-every 250 --save-every 500
 }
 
 miniwob5x_generalist() {  # OUT [gea-sft flags]: session 21's model + MiniWoB's 200 a task at weight 3 (sessions 22-23)
   local out=$1
   shift
-  generalist_mixture runs/gea/ft-miniwob 3 "$@" --steps 10000 --lr 2e-4 --val-every 2000 --out "$out"
+  generalist_mixture runs/gea/ft-miniwob $SHARES21,miniwob=3 "$@" --steps 10000 --lr 2e-4 --val-every 2000 --out "$out"
 }
 
 replay_data() {  # the generalist's domains, smaller than session 11's sets (sessions 15 and 19)
@@ -595,7 +596,7 @@ if [[ $STAGE == digits ]]; then  # session 23: the tiny tokenizer spelled a tap'
     --samples 300
   # Session 24: ft-digits5x continued for 6,000 x 16 spans with MiniWoB at 60% of them (~2,600 more spans a task,
   # ~4,200 in all, near the probe's 4,400), the other domains replayed at their shares of ft-digits5x's mixture
-  generalist_mixture runs/gea/ft-digits5x 16 --steps 6000 --lr 5e-4 --val-every 6000 --out runs/gea/ft-digits-mw16  # ~50 min
+  generalist_mixture runs/gea/ft-digits5x $SHARES21,miniwob=16 --steps 6000 --lr 5e-4 --val-every 6000 --out runs/gea/ft-digits-mw16  # ~50 min
   $BIN/gea-leaderboard run --agent gea:runs/gea/ft-digits-mw16 --benchmarks miniwob --episodes 10 --workers 2 \
     "${LB[@]}" --out runs/lb/ft-digits-mw16-miniwob
   $BIN/gea-leaderboard paired runs/lb/ft-digits-mw16-miniwob runs/lb/random-miniwob
@@ -606,8 +607,8 @@ if [[ $STAGE == digits ]]; then  # session 23: the tiny tokenizer spelled a tap'
     runs/data/babyai-heldout-128 --samples 300
   # two ways on from there, 4,000 x 16 spans each of the same mixture, side by side (~35 min): ft-digits-mw16 further
   # (lr 5e-4), and the MiniWoB-only model replaying every domain (lr 2e-4)
-  generalist_mixture runs/gea/ft-digits-mw16 16 --steps 4000 --lr 5e-4 --val-every 4000 --out runs/gea/ft-digits-mw16b &
-  generalist_mixture runs/gea/probe-mw-only-digits-6k 16 --steps 4000 --lr 2e-4 --val-every 4000 --out runs/gea/probe6k-replay
+  generalist_mixture runs/gea/ft-digits-mw16 $SHARES21,miniwob=16 --steps 4000 --lr 5e-4 --val-every 4000 --out runs/gea/ft-digits-mw16b &
+  generalist_mixture runs/gea/probe-mw-only-digits-6k $SHARES21,miniwob=16 --steps 4000 --lr 2e-4 --val-every 4000 --out runs/gea/probe6k-replay
   wait
   for run in ft-digits-mw16b probe6k-replay; do
     $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks miniwob --episodes 10 --workers 1 "${LB[@]}" \
@@ -619,6 +620,10 @@ if [[ $STAGE == digits ]]; then  # session 23: the tiny tokenizer spelled a tap'
   $BIN/gea-leaderboard run --agent gea:runs/gea/probe6k-replay --benchmarks babyai --tasks $SIX --episodes 20 --workers 1 "${LB[@]}" \
     --out runs/lb/probe6k-replay-six20
   $BIN/gea-leaderboard paired runs/lb/probe6k-replay-six20 runs/lb/ft-miniwob-babyai17
+  # started at the end of session 24, resumable: the replay again, longer and weighted toward the domains it lost
+  generalist_mixture runs/gea/probe6k-replay \
+    babyai=6,metaworld=3,highway=0.5,langr=1,home_pick=3,home_place=3,home_nav=0.5,miniwob=4 \
+    --steps 8000 --lr 2e-4 --val-every 4000 --out runs/gea/probe6k-replay2
 fi
 
 if [[ $STAGE == long ]]; then
