@@ -14,6 +14,8 @@
 # s20 (not in all): session 20's run on HomePick (docs/rl.md "Session 20"): PPO + 0.1 SFT from session 19's
 # generalist on all 20 objects' train split, then the test split greedy and sampled; it needs the HomePick
 # data of scripts/reproduce_gea_grounding.sh home-visual.
+# s25 (not in all): session 25's runs (docs/rl.md "Session 25"): PPO from the shipped generalist on one level with
+# 4 epochs, the same as a contextual bandit (gamma 0, dense progress reward), and where the moved probability went.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=.venv/bin
@@ -183,4 +185,28 @@ if [[ $STAGE == s20 ]]; then  # ~60 s an update of 5,120 samples on one core bes
   $BIN/gea-leaderboard paired runs/lb/s20-rl-pick-t1 runs/lb/s20-base-pick-t1
   $BIN/gea-leaderboard ends runs/lb/s20-rl-pick-greedy runs/lb/s20-base-pick-greedy runs/lb/s20-rl-pick-t1 \
     runs/lb/s20-base-pick-t1
+fi
+
+if [[ $STAGE == s25 ]]; then  # ~40 s an update on one core beside another job; the evals ~2 min each
+  S25=(--init gea_agent/checkpoints/gea-generalist --env-ids gea/BabyAI-GoToLocalS8N7-v0 --render-size 128 --epochs 4
+       --minibatches 4 --lr 2e-3 --value-lr 1e-3 --ent-coef 1e-3 --critic-state privileged --lora-r 16 --lora-alpha 32
+       --lora-dropout 0 --value-hidden 256 --sft-coef 0)
+  $BIN/gea-rl "${S25[@]}" --envs-per-task 32 --updates 40 --env-options progress_reward=0.1 \
+    --out runs/rl/s25-one-level-ep4                                                           # 31 min
+  $BIN/gea-rl "${S25[@]}" --envs-per-task 16 --updates 15 --env-options progress_reward=1.0 --gamma 0 --gae-lambda 0 \
+    --out runs/rl/s25-bandit-gamma0                                                           # 6 min
+  L1=(--benchmarks babyai --tasks GoToLocalS8N7 --episodes 200 --split test --workers 1 --batch-size 16 --video-episodes 0)
+  for arm in gea_agent/checkpoints/gea-generalist:s25-base-l1 runs/rl/s25-one-level-ep4/model:s25-ep4-l1; do
+    $BIN/gea-leaderboard run --agent gea:${arm%%:*},temperature=1.0 "${L1[@]}" --out runs/lb/${arm#*:}-t1
+    $BIN/gea-leaderboard run --agent gea:${arm%%:*} "${L1[@]}" --out runs/lb/${arm#*:}-greedy
+  done
+  $BIN/gea-leaderboard paired runs/lb/s25-ep4-l1-t1 runs/lb/s25-base-l1-t1
+  $BIN/gea-leaderboard paired runs/lb/s25-ep4-l1-greedy runs/lb/s25-base-l1-greedy
+  $BIN/python benchmarks/gea_rl_credit.py --run runs/rl/s25-bandit-gamma0 --envs-per-task 8
+  for run in s25-one-level-ep4 s25-bandit-gamma0; do
+    $BIN/python benchmarks/gea_rl_policy_shift.py --base gea_agent/checkpoints/gea-generalist \
+      --other runs/rl/$run/model --episodes 30                                                  # ~1.5 min
+  done
+  $BIN/python benchmarks/gea_rl_policy_shift.py --base gea_agent/checkpoints/gea-generalist --fit-progress 120 \
+    --episodes 20                                                                               # ~5 min
 fi
