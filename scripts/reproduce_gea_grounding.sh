@@ -647,6 +647,15 @@ if [[ $STAGE == digits ]]; then  # session 23: the tiny tokenizer spelled a tap'
     "${LB[@]}" --out runs/lb/probe6k-replay2-bab-miniwob
   $BIN/gea-leaderboard paired runs/lb/probe6k-replay2-bab-miniwob runs/lb/random-miniwob
   $BIN/gea-leaderboard paired runs/lb/probe6k-replay2-bab-miniwob runs/lb/probe6k-replay2-miniwob
+  generalist_mixture runs/gea/probe6k-replay2-bab \
+    babyai=20,metaworld=1,highway=0.2,langr=0.3,home_pick=1,home_place=1,home_nav=0.2,miniwob=1 \
+    --steps 3000 --lr 2e-4 --val-every 3000 --out runs/gea/probe6k-replay2-bab2
+  $BIN/gea-leaderboard run --agent gea:runs/gea/probe6k-replay2-bab2 --benchmarks babyai --tasks $SIX --episodes 20 \
+    --workers 1 "${LB[@]}" --out runs/lb/probe6k-replay2-bab2-six20
+  $BIN/gea-leaderboard paired runs/lb/probe6k-replay2-bab2-six20 runs/lb/ft-miniwob-babyai17
+  $BIN/gea-leaderboard run --agent gea:runs/gea/probe6k-replay2-bab2 --benchmarks miniwob --episodes 10 --workers 1 \
+    "${LB[@]}" --out runs/lb/probe6k-replay2-bab2-miniwob
+  $BIN/gea-leaderboard paired runs/lb/probe6k-replay2-bab2-miniwob runs/lb/random-miniwob
 fi
 
 if [[ $STAGE == long ]]; then

@@ -209,4 +209,19 @@ if [[ $STAGE == s25 ]]; then  # ~40 s an update on one core beside another job; 
   done
   $BIN/python benchmarks/gea_rl_policy_shift.py --base gea_agent/checkpoints/gea-generalist --fit-progress 120 \
     --episodes 20                                                                               # ~5 min
+  $BIN/python benchmarks/gea_rl_policy_shift.py --base gea_agent/checkpoints/gea-generalist --fit-progress 120 \
+    --episodes 20 --levels GoToRedBallGrey,PickupDist
+  # three levels whose credit the frame shows more of (the fit above), 16 envs each: 30 updates, 44 min
+  L3=PickupDist,PickupLoc,GoToRedBallGrey
+  $BIN/gea-rl "${S25[@]}" --env-ids gea/BabyAI-PickupDist-v0 gea/BabyAI-PickupLoc-v0 gea/BabyAI-GoToRedBallGrey-v0 \
+    --envs-per-task 16 --updates 30 --env-options progress_reward=0.1 --out runs/rl/s25-three-ep4
+  LB3=(--benchmarks babyai --tasks $L3 --episodes 200 --split test --workers 1 --batch-size 16 --video-episodes 0)
+  for arm in gea_agent/checkpoints/gea-generalist:s25-base-l3 runs/rl/s25-three-ep4/model:s25-three; do
+    $BIN/gea-leaderboard run --agent gea:${arm%%:*} "${LB3[@]}" --out runs/lb/${arm#*:}-greedy
+    $BIN/gea-leaderboard run --agent gea:${arm%%:*},temperature=1.0 "${LB3[@]}" --out runs/lb/${arm#*:}-t1
+  done
+  for decoding in greedy t1; do
+    $BIN/gea-leaderboard paired runs/lb/s25-three-$decoding runs/lb/s25-base-l3-$decoding
+    $BIN/gea-leaderboard paired runs/lb/s25-three-$decoding runs/lb/s25-base-l3-$decoding --tasks GoToRedBallGrey
+  done
 fi
