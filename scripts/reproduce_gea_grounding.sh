@@ -624,38 +624,30 @@ if [[ $STAGE == digits ]]; then  # session 23: the tiny tokenizer spelled a tap'
   generalist_mixture runs/gea/probe6k-replay \
     babyai=6,metaworld=3,highway=0.5,langr=1,home_pick=3,home_place=3,home_nav=0.5,miniwob=4 \
     --steps 8000 --lr 2e-4 --val-every 4000 --out runs/gea/probe6k-replay2
-  # Session 25: its evaluations, then 1,500 x 16 more with BabyAI at 81% (docs/gea.md, "The replay, longer")
-  $BIN/gea-leaderboard run --agent gea:runs/gea/probe6k-replay2 --benchmarks miniwob --episodes 10 --workers 1 "${LB[@]}" \
-    --out runs/lb/probe6k-replay2-miniwob
-  for base in random-miniwob ft-miniwob-miniwob probe6k-replay-miniwob; do
-    $BIN/gea-leaderboard paired runs/lb/probe6k-replay2-miniwob runs/lb/$base
-  done
-  $BIN/gea-leaderboard run --agent gea:runs/gea/probe6k-replay2 --benchmarks babyai --tasks $SIX --episodes 20 --workers 1 \
-    "${LB[@]}" --out runs/lb/probe6k-replay2-six20
-  $BIN/gea-leaderboard paired runs/lb/probe6k-replay2-six20 runs/lb/ft-miniwob-babyai17
-  $BIN/gea-leaderboard paired runs/lb/probe6k-replay2-six20 runs/lb/probe6k-replay-six20
+  # Session 25: its evaluations, then 1,500 and 3,000 x 16 more with BabyAI at 81% (docs/gea.md, "The replay, longer")
+  six_and_miniwob() {  # RUN PREVIOUS: six BabyAI levels x 20 and MiniWoB 22 x 10, paired vs the shipped model,
+    local run=$1 previous=$2  # random and PREVIOUS (the run it continues)
+    $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks babyai --tasks $SIX --episodes 20 --workers 1 \
+      "${LB[@]}" --out runs/lb/$run-six20
+    $BIN/gea-leaderboard paired runs/lb/$run-six20 runs/lb/ft-miniwob-babyai17
+    $BIN/gea-leaderboard paired runs/lb/$run-six20 runs/lb/$previous-six20
+    $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks miniwob --episodes 10 --workers 1 "${LB[@]}" \
+      --out runs/lb/$run-miniwob
+    for base in random-miniwob ft-miniwob-miniwob $previous-miniwob; do
+      $BIN/gea-leaderboard paired runs/lb/$run-miniwob runs/lb/$base
+    done
+  }
+  six_and_miniwob probe6k-replay2 probe6k-replay
   $BIN/gea-leaderboard ends runs/lb/probe6k-replay2-six20
   $BIN/python benchmarks/gea_grounding.py --checkpoint runs/gea/probe6k-replay2 --data runs/data/babyai-heldout-128 \
     runs/data/miniwob-heldout-128 --samples 300
-  generalist_mixture runs/gea/probe6k-replay2 \
-    babyai=20,metaworld=1,highway=0.2,langr=0.3,home_pick=1,home_place=1,home_nav=0.2,miniwob=1 \
-    --steps 1500 --lr 2e-4 --val-every 1500 --out runs/gea/probe6k-replay2-bab
-  $BIN/gea-leaderboard run --agent gea:runs/gea/probe6k-replay2-bab --benchmarks babyai --tasks $SIX --episodes 20 \
-    --workers 1 "${LB[@]}" --out runs/lb/probe6k-replay2-bab-six20
-  $BIN/gea-leaderboard paired runs/lb/probe6k-replay2-bab-six20 runs/lb/ft-miniwob-babyai17
-  $BIN/gea-leaderboard run --agent gea:runs/gea/probe6k-replay2-bab --benchmarks miniwob --episodes 10 --workers 1 \
-    "${LB[@]}" --out runs/lb/probe6k-replay2-bab-miniwob
-  $BIN/gea-leaderboard paired runs/lb/probe6k-replay2-bab-miniwob runs/lb/random-miniwob
-  $BIN/gea-leaderboard paired runs/lb/probe6k-replay2-bab-miniwob runs/lb/probe6k-replay2-miniwob
-  generalist_mixture runs/gea/probe6k-replay2-bab \
-    babyai=20,metaworld=1,highway=0.2,langr=0.3,home_pick=1,home_place=1,home_nav=0.2,miniwob=1 \
-    --steps 3000 --lr 2e-4 --val-every 3000 --out runs/gea/probe6k-replay2-bab2
-  $BIN/gea-leaderboard run --agent gea:runs/gea/probe6k-replay2-bab2 --benchmarks babyai --tasks $SIX --episodes 20 \
-    --workers 1 "${LB[@]}" --out runs/lb/probe6k-replay2-bab2-six20
-  $BIN/gea-leaderboard paired runs/lb/probe6k-replay2-bab2-six20 runs/lb/ft-miniwob-babyai17
-  $BIN/gea-leaderboard run --agent gea:runs/gea/probe6k-replay2-bab2 --benchmarks miniwob --episodes 10 --workers 1 \
-    "${LB[@]}" --out runs/lb/probe6k-replay2-bab2-miniwob
-  $BIN/gea-leaderboard paired runs/lb/probe6k-replay2-bab2-miniwob runs/lb/random-miniwob
+  BABYAI81=babyai=20,metaworld=1,highway=0.2,langr=0.3,home_pick=1,home_place=1,home_nav=0.2,miniwob=1
+  generalist_mixture runs/gea/probe6k-replay2 $BABYAI81 --steps 1500 --lr 2e-4 --val-every 1500 \
+    --out runs/gea/probe6k-replay2-bab
+  six_and_miniwob probe6k-replay2-bab probe6k-replay2
+  generalist_mixture runs/gea/probe6k-replay2-bab $BABYAI81 --steps 3000 --lr 2e-4 --val-every 3000 \
+    --out runs/gea/probe6k-replay2-bab2
+  six_and_miniwob probe6k-replay2-bab2 probe6k-replay2-bab
 fi
 
 if [[ $STAGE == long ]]; then

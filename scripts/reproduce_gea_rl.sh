@@ -188,12 +188,14 @@ if [[ $STAGE == s20 ]]; then  # ~60 s an update of 5,120 samples on one core bes
 fi
 
 if [[ $STAGE == s25 ]]; then  # ~40 s an update on one core beside another job; the evals ~2 min each
-  S25=(--init gea_agent/checkpoints/gea-generalist --env-ids gea/BabyAI-GoToLocalS8N7-v0 --render-size 128 --epochs 4
-       --minibatches 4 --lr 2e-3 --value-lr 1e-3 --ent-coef 1e-3 --critic-state privileged --lora-r 16 --lora-alpha 32
-       --lora-dropout 0 --value-hidden 256 --sft-coef 0)
-  $BIN/gea-rl "${S25[@]}" --envs-per-task 32 --updates 40 --env-options progress_reward=0.1 \
+  S25=(--init gea_agent/checkpoints/gea-generalist --render-size 128 --epochs 4 --minibatches 4 --lr 2e-3
+       --value-lr 1e-3 --ent-coef 1e-3 --critic-state privileged --lora-r 16 --lora-alpha 32 --lora-dropout 0
+       --value-hidden 256 --sft-coef 0)
+  L0=gea/BabyAI-GoToLocalS8N7-v0
+  $BIN/gea-rl "${S25[@]}" --env-ids $L0 --envs-per-task 32 --updates 40 --env-options progress_reward=0.1 \
     --out runs/rl/s25-one-level-ep4                                                           # 31 min
-  $BIN/gea-rl "${S25[@]}" --envs-per-task 16 --updates 15 --env-options progress_reward=1.0 --gamma 0 --gae-lambda 0 \
+  $BIN/gea-rl "${S25[@]}" --env-ids $L0 --envs-per-task 16 --updates 15 --env-options progress_reward=1.0 \
+    --gamma 0 --gae-lambda 0 \
     --out runs/rl/s25-bandit-gamma0                                                           # 6 min
   L1=(--benchmarks babyai --tasks GoToLocalS8N7 --episodes 200 --split test --workers 1 --batch-size 16 --video-episodes 0)
   for arm in gea_agent/checkpoints/gea-generalist:s25-base-l1 runs/rl/s25-one-level-ep4/model:s25-ep4-l1; do
