@@ -19,8 +19,8 @@ once per action): *progress* (shorter, or the episode won), *none*, *regress*. P
 ``--fit-progress N`` asks instead how far plain supervision gets: a fresh LoRA as gea-rl builds it is
 trained for N steps of cross-entropy on one progress action a state (of the base's ``--episodes``
 episodes), and P(progress) is printed on those states and on the states of ``--episodes // 2`` others.
-That bounds what PPO's credit can buy: the classes come from a breadth-first search on the full grid,
-the policy sees a partial egocentric view.
+That bounds what PPO's credit can buy from the frozen visual tokens: the classes come from a
+breadth-first search on the full grid, which BabyAI's top-down frame shows whole.
 
     python benchmarks/gea_rl_policy_shift.py --base gea_agent/checkpoints/gea-generalist --fit-progress 120 \
         --episodes 20
@@ -43,9 +43,9 @@ from gea_agent.rl.train import RLConfig, load_actor
 KINDS = ("progress", "none", "regress")
 
 
-def actor_of(checkpoint: str, env_id: str, lora_r: int = 1, lora_alpha: int = 1):
+def actor_of(checkpoint: str, env_id: str, lora_r: int = 1, lora_alpha: int = 1, lora_target: str = "llm"):
     config = RLConfig(init=checkpoint, out="", env_ids=[env_id], envs_per_task=1, lora_r=lora_r, lora_alpha=lora_alpha,
-                      lora_dropout=0.0, value_hidden=8, value_layers=2)
+                      lora_dropout=0.0, lora_target=lora_target, value_hidden=8, value_layers=2)
     actor = load_actor(config)  # LoRA's B starts at 0: the policy is the checkpoint's
     actor.eval()
     return actor
@@ -121,10 +121,10 @@ def level_report(level: str, base_path: str, other_path: str, episodes: int, see
             print(f"  {k:8} actions: mean P base {float(base[mask].mean()):.3f}, other {float(other[mask].mean()):.3f}")
 
 
-def fit_progress(level: str, base_path: str, steps: int, episodes: int, seed: int) -> None:
+def fit_progress(level: str, base_path: str, steps: int, episodes: int, seed: int, lora_target: str = "llm") -> None:
     """Supervised LoRA (gea-rl's r 16, alpha 32, AdamW lr 2e-3, clip 0.5) on one progress action a state."""
     env_id = f"gea/BabyAI-{level}-v0"
-    actor = actor_of(base_path, env_id, lora_r=16, lora_alpha=32)
+    actor = actor_of(base_path, env_id, lora_r=16, lora_alpha=32, lora_target=lora_target)
     env = make_env(env_id, "train", 128)
     spec = gea_envs.spec_of(env)
     rng = np.random.default_rng(seed)
@@ -161,6 +161,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--fit-progress", type=int, default=0, metavar="STEPS",
                         help="instead: supervised LoRA steps on the base's progress actions")
     parser.add_argument("--levels", default="GoToLocalS8N7", help="comma-separated BabyAI levels")
+    parser.add_argument("--lora-target", default="llm",
+                        help="--fit-progress's LoRA: 'llm' (gea-rl's default), 'vision' (vision side too), a regex")
     parser.add_argument("--episodes", type=int, default=30)
     parser.add_argument("--seed", type=int, default=7)
     args = parser.parse_args(argv)
@@ -169,7 +171,7 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--other is required unless --fit-progress is given")
     for level in args.levels.split(","):
         if args.fit_progress:
-            fit_progress(level, args.base, args.fit_progress, args.episodes, args.seed)
+            fit_progress(level, args.base, args.fit_progress, args.episodes, args.seed, args.lora_target)
             continue
         level_report(level, args.base, str(args.other), args.episodes, args.seed)
 

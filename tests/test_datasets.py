@@ -527,6 +527,62 @@ def test_dmc_episodes_labelled_by_the_committed_sac_expert_load_back_identical(t
     assert read_manifest(out)["expert"] == f"sb3:{checkpoint}"
 
 
+class TurnsLeft:
+    """A learner for the DAgger test: always turns left (``--learner tests_module:TurnsLeft``)."""
+
+    def __init__(self, env):
+        self.calls = 0
+
+    def act(self, obs):
+        self.calls += 1
+        return "turn left"
+
+
+def test_learner_drives_the_perturbed_steps_and_the_expert_labels_every_state(tmp_path, capsys):
+    # DAgger's mixture policy: with probability p a step executes the learner's action, the data records
+    # the expert's. Replayed with the documented generator (default_rng([episode seed, 0xDA27])): a
+    # recorder that stored the learner's action, ignored it, or drew another sequence fails this.
+    out = tmp_path / "dagger"
+    learner = f"{__name__}:TurnsLeft"
+    args = ["--benchmark", "babyai", "--tasks", "GoToRedBall", "--episodes", "3", "--render-size", "16"]
+    assert collect(out, *args, "--learner", learner, "--learner-prob", "0.5") == 0
+    footers = [json.loads(pq.read_metadata(p).metadata[b"gea"]) for p in sorted(out.glob("data/*/*.parquet"))]
+    entries = {e["episode"]: e for f in footers for e in f["episodes"]}
+    episodes = load_episodes(out)
+    assert len(episodes) == 3 and sum(len(e.get("perturbed_steps", [])) for e in entries.values()) > 0
+    env = gym.make("gea/BabyAI-GoToRedBall-v0", split="train", render_size=16)
+    try:
+        for ep in episodes:
+            expert, rng = gea_envs.make_expert(env), np.random.default_rng([ep.seed, 0xDA27])
+            obs, _ = env.reset(seed=ep.seed)
+            perturbed = []
+            for step, recorded in enumerate(ep.actions):
+                np.testing.assert_array_equal(obs["rgb"], ep.frames[step])
+                action = expert.act(obs)
+                assert action == recorded  # the label is the expert's, also where the learner acted
+                if rng.random() < 0.5:
+                    if action != "turn left":
+                        perturbed.append(step)
+                    action = "turn left"
+                obs, *_ = env.step(action)
+            np.testing.assert_array_equal(obs["rgb"], ep.frames[-1])
+            assert perturbed == entries[ep.episode].get("perturbed_steps", [])
+    finally:
+        env.close()
+    manifest = read_manifest(out)
+    assert (manifest["learner"], manifest["random_action_prob"]) == (learner, 0.5)
+    capsys.readouterr()
+    assert collect(out, *args, "--learner", learner, "--learner-prob", "0.25") == 2  # another mixture, another dataset
+    assert "random_action_prob: 0.5 there, 0.25 asked" in capsys.readouterr().err
+    assert collect(out, *args) == 2  # the clean expert's data is another dataset too
+    assert "learner: " in capsys.readouterr().err
+    for bad, why in ((["--learner-prob", "0"], "--learner-prob must be in (0, 1]"),
+                     (["--random-action-prob", "0.2"], "--learner replaces the random actions")):
+        with pytest.raises(SystemExit, match="^2$"):
+            collect(tmp_path / "bad", *args, "--learner", learner, *bad)
+        assert why in capsys.readouterr().err
+
+
 def test_random_action_prob_records_the_expert_label_in_the_states_the_perturbations_reach(tmp_path, capsys):
     # DART-style noise injection: the env executes a random other action with probability p, the data
     # records what the expert does in each state reached. The replay below re-draws the perturbations

@@ -223,6 +223,33 @@ def test_the_update_scores_with_the_frozen_model_as_it_acted_batch_normalised_vi
     assert actor.value_mlp.training and not actor.model.training  # what trains is in train mode
 
 
+def test_lora_on_the_vision_side_scores_as_it_acted_gets_gradients_and_drops_stale_frames(checkpoint, babyai_spec):
+    # --lora-target vision (not the paper's: it freezes vision): the update must reach the vision side's
+    # adapters through the frames, score as the rollout acted, and never act on frame features of old weights.
+    actor = make_actor(checkpoint, lora_target="vision")
+    assert actor.vision_trains and not make_actor(checkpoint).vision_trains
+    perturb_lora(actor)
+    actor.start(0, babyai_spec, "go to the red ball", task=0, seed=3)
+    steps = [actor.act([0], frames(1, k)) for k in range(3)]
+    actor.train()
+    log_probs, _, _ = actor.evaluate([s.samples[0] for s in steps])
+    assert torch.allclose(log_probs.detach(), torch.cat([s.log_probs for s in steps]), atol=1e-4)
+    log_probs.sum().backward()
+    grads = {n: p.grad for n, p in actor.model.named_parameters() if p.requires_grad and "lora_" in n}
+    vision = [n for n in grads if "vision_tower" in n or "multi_modal_projector" in n]
+    assert vision and all(grads[n] is not None and float(grads[n].abs().sum()) > 0 for n in vision), vision
+    actor.eval()
+    cached = len(actor._frame_cache)
+    assert cached > 0
+    perturb_lora(actor)  # an update moved the adapters: the windows' frames must be encoded again
+    actor.refresh_prefixes()
+    assert not actor._frame_cache
+    step = actor.act([0], frames(1, 9))
+    with torch.no_grad():
+        again, _, _ = actor.evaluate(step.samples)
+    assert float(again[0]) == pytest.approx(float(step.log_probs[0]), abs=1e-4)
+
+
 def test_prefix_cached_rollout_equals_re_encoding_and_the_leaderboard_policy(checkpoint, babyai_spec):
     actor = make_actor(checkpoint)
     reference = GEAPolicy(GEAModel.load(checkpoint))  # LoRA's B = 0: the actor is still the base model

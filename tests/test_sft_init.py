@@ -251,3 +251,17 @@ def test_init_split_digits_respells_numbers_and_the_fine_tuned_checkpoint_keeps_
     assert json.loads((tmp_path / "run" / "run.json").read_text())["config"]["init_split_digits"] is True
     with pytest.raises(ValueError, match="needs --init"):
         train(config(data, tmp_path / "bad", init=None, init_split_digits=True), log=lambda *a: None)
+
+
+def test_a_named_dataset_is_its_own_source_and_weight(data):
+    # Two datasets of one benchmark (expert demonstrations, DAgger labels) are refused under one name and
+    # weighted apart under two: NAME=DIR names one; the sampler then draws by those names.
+    with pytest.raises(ValueError, match="name one NAME=PATH"):
+        open_sources([str(data), str(data)])
+    sources = open_sources([str(data), f"babyai_dagger={data}"])
+    assert sorted(sources) == ["babyai", "babyai_dagger"]
+    assert {ref.dataset for ref in sources["babyai_dagger"].refs} == {"babyai_dagger"}
+    sampler = SpanSampler(sources, weights={"babyai_dagger": 3.0}, context=1, seed=0)
+    assert sampler.weights == pytest.approx({"babyai": 0.25, "babyai_dagger": 0.75})
+    drawn = [sampler.draw(i)[0] for i in range(400)]
+    assert 0.65 < np.mean(drawn) < 0.85  # index 1 is the named copy

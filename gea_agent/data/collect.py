@@ -91,6 +91,7 @@ class ChunkJob:
     action_identity: dict[str, Any] | None = None  # ACTION_IDENTITY of the task's recorded spec, if any
     keep_failures: bool = False  # also write the failed attempts' episodes (failures-<start>-<stop>.parquet)
     random_action_prob: float = 0.0  # DART-style perturbation: see perturbed_action
+    learner: str | None = None  # DAgger: the agent that acts at the perturbed steps instead (see run_attempt)
 
 
 def action_identity(spec: dict[str, Any]) -> dict[str, Any]:
@@ -143,11 +144,12 @@ def make_expert_for(env: Any, expert: str) -> Any:
 
 def _env_key(job: ChunkJob) -> str:
     env_id = load_benchmarks(job.benchmarks_file).benchmark(job.benchmark).env_id(job.task)
-    return f"{env_id}@{job.split}@{job.render_size}@{job.expert}@{job.benchmarks_file}"
+    return f"{env_id}@{job.split}@{job.render_size}@{job.expert}@{job.learner}@{job.benchmarks_file}"
 
 
-def _env_for(job: ChunkJob) -> tuple[Any, Any]:
-    def build() -> tuple[Any, Any]:
+def _env_for(job: ChunkJob) -> tuple[Any, Any, Any]:
+    """The job's (env, expert, learner or None), cached per task."""
+    def build() -> tuple[Any, Any, Any]:
         import gymnasium as gym
 
         from gea_envs import register_benchmarks
@@ -159,7 +161,8 @@ def _env_for(job: ChunkJob) -> tuple[Any, Any]:
         if job.max_steps is not None:
             kwargs["max_episode_steps"] = job.max_steps
         env = gym.make(env_id, **kwargs)
-        return env, make_expert_for(env, job.expert)
+        learner = None if job.learner is None else make_expert_for(env, job.learner)
+        return env, make_expert_for(env, job.expert), learner
 
     return _ENVS.get(_env_key(job), build)
 
@@ -175,7 +178,8 @@ def perturbed_action(spec: Any, expert_action: Any, rng: Any) -> Any:
     return rng.uniform(spec.action_low, spec.action_high, size=spec.action_dim).astype(np.float32)
 
 
-def run_attempt(env: Any, expert: Any, attempt: int, seed: int, random_action_prob: float = 0.0) -> RecordedEpisode:
+def run_attempt(env: Any, expert: Any, attempt: int, seed: int, random_action_prob: float = 0.0,
+                learner: Any = None) -> RecordedEpisode:
     """One expert episode from ``reset(seed=seed)``: every observation, action and reward.
 
     With ``random_action_prob`` p > 0 the env executes, with probability p at each step, a random
@@ -184,13 +188,19 @@ def run_attempt(env: Any, expert: Any, attempt: int, seed: int, random_action_pr
     the data then shows what the expert does in the states a slightly wrong policy reaches (its
     own mistakes), which clean demonstrations never visit. The perturbed steps are listed in the
     shard footer; their recorded action is not the one that produced the next frame.
+
+    With a ``learner`` (an object with ``act(obs)``, e.g. a trained policy) the perturbed steps execute
+    *its* action instead of a random one: the mixture policy of DAgger (Ross et al. 2011) with
+    beta = 1 - p, so the data holds the expert's labels on the states the learner itself drives into
+    (its loops), not near the expert's path. The learner sees every observation (a policy with a frame
+    history keeps it); steps where it agreed with the expert are not listed as perturbed.
     """
     import numpy as np
 
     from gea_envs import spec_of
 
     rng = np.random.default_rng([seed, 0xDA27]) if random_action_prob > 0 else None
-    spec = spec_of(env) if rng is not None else None
+    spec = spec_of(env) if rng is not None and learner is None else None
     obs, info = env.reset(seed=seed)
     episode = RecordedEpisode(episode=attempt, seed=seed, sim_seed=info.get("sim_seed"),
                               instruction=obs["instruction"], frames=[obs["rgb"]], actions=[], rewards=[],
@@ -199,9 +209,11 @@ def run_attempt(env: Any, expert: Any, attempt: int, seed: int, random_action_pr
     while not done:
         action = expert.act(obs)
         executed = action
+        learner_action = None if learner is None else learner.act(obs)
         if rng is not None and rng.random() < random_action_prob:
-            executed = perturbed_action(spec, action, rng)
-            episode.perturbed_steps.append(len(episode.actions))
+            executed = perturbed_action(spec, action, rng) if learner is None else learner_action
+            if not _same_action(executed, action):
+                episode.perturbed_steps.append(len(episode.actions))
         obs, reward, terminated, truncated, info = env.step(executed)
         episode.actions.append(np.array(action, dtype=np.float32) if not isinstance(action, str) else action)
         episode.rewards.append(float(reward))
@@ -211,11 +223,19 @@ def run_attempt(env: Any, expert: Any, attempt: int, seed: int, random_action_pr
     return episode
 
 
+def _same_action(a: Any, b: Any) -> bool:
+    import numpy as np
+
+    if isinstance(a, str) or isinstance(b, str):
+        return a == b
+    return bool(np.array_equal(np.asarray(a, dtype=np.float32), np.asarray(b, dtype=np.float32)))
+
+
 def run_chunk(job: ChunkJob) -> dict[str, Any]:
     """Run attempts ``[start, stop)`` and write their shard; return its footer."""
     from gea_envs import spec_of
 
-    env, expert = _env_for(job)
+    env, expert, learner = _env_for(job)
     if job.action_identity is not None:
         now = action_identity(spec_of(env).to_dict())
         if now != job.action_identity:
@@ -227,12 +247,12 @@ def run_chunk(job: ChunkJob) -> dict[str, Any]:
     for attempt in range(job.start, job.stop):
         seed = episode_seed(job.run_seed, job.benchmark, job.task, attempt)
         try:
-            attempts.append(run_attempt(env, expert, attempt, seed, job.random_action_prob))
+            attempts.append(run_attempt(env, expert, attempt, seed, job.random_action_prob, learner))
         except Exception:  # noqa: BLE001 - a failed attempt is skipped like an unsuccessful one
             attempts.append(RecordedEpisode(attempt, seed, None, "", [], [], [], False,
                                             error=traceback.format_exc(limit=3).strip()[-1000:]))
             _ENVS.discard(_env_key(job))  # rebuild the env: its state is unknown
-            env, expert = _env_for(job)
+            env, expert, learner = _env_for(job)
     path = Path(job.out_dir) / DATA_DIR / job.task / shard_name(job.start, job.stop)
     if job.keep_failures:  # first: a chunk whose attempts shard exists is complete, its failures with it
         write_failures(path.with_name(failures_name(job.start, job.stop)), spec_of(env), attempts)
@@ -405,6 +425,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="at each step, with this probability, execute a random action instead of the expert's "
                              "while recording the expert's as the label (DART-style noise injection: the data covers "
                              "the states a policy's own mistakes lead to); 0 = clean demonstrations")
+    parser.add_argument("--learner", metavar="AGENT",
+                        help="DAgger: a leaderboard agent (e.g. gea:DIR) whose action the env executes at each step "
+                             "with probability --learner-prob, the expert's action recorded as the label; only the "
+                             "episodes that still succeed are kept")
+    parser.add_argument("--learner-prob", type=float, default=0.5,
+                        help="with --learner: the probability a step executes the learner's action (1 - DAgger's beta)")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     for name in ("episodes", "workers", "chunk_size"):
@@ -412,9 +438,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             parser.error(f"--{name.replace('_', '-')} must be >= 1")
     if not 0.0 <= args.random_action_prob < 1.0:
         parser.error(f"--random-action-prob must be in [0, 1), got {args.random_action_prob}")
+    if args.learner is not None:
+        if args.random_action_prob > 0:
+            parser.error("--learner replaces the random actions of --random-action-prob; give one of them")
+        if not 0.0 < args.learner_prob <= 1.0:
+            parser.error(f"--learner-prob must be in (0, 1], got {args.learner_prob}")
+        args.random_action_prob = args.learner_prob
     if args.random_action_prob > 0 and args.keep_failures:
         parser.error("--keep-failures records offline-RL transitions, whose actions must be the executed ones; "
-                     "it cannot be combined with --random-action-prob")
+                     "it cannot be combined with --random-action-prob or --learner")
     return args
 
 
@@ -446,11 +478,13 @@ def _collect(args: argparse.Namespace, argv: list[str] | None) -> int:
     # The dataset's resume identity (gea_api.provenance): a rerun into the same directory must agree on it.
     identity = dict(format=FORMAT, benchmark=bench.key, split=args.split, seed=args.seed, expert=args.expert,
                     render_size=list(render_size), max_steps=args.max_steps or bench.max_steps,
-                    keep_failures=args.keep_failures, random_action_prob=args.random_action_prob)
+                    keep_failures=args.keep_failures, random_action_prob=args.random_action_prob,
+                    learner=args.learner)
     previous = read_manifest(out) or {}
-    if previous:  # a dataset from before --keep-failures (--random-action-prob) existed kept none (was clean)
+    if previous:  # a dataset from before --keep-failures (--random-action-prob, --learner) kept none (was clean)
         previous.setdefault("keep_failures", False)
         previous.setdefault("random_action_prob", 0.0)
+        previous.setdefault("learner", None)
     changes = identity_changes(previous, identity)
     if changes:
         details = ", ".join(f"{c.key}: {c.recorded!r} there, {c.asked!r} asked" for c in changes)
@@ -475,7 +509,7 @@ def _collect(args: argparse.Namespace, argv: list[str] | None) -> int:
         return ChunkJob(bench.key, state.task, args.split, start, stop, args.seed, str(out), render_size,
                         args.max_steps, args.expert, str(benchmarks.path),
                         None if recorded is None else action_identity(recorded), args.keep_failures,
-                        args.random_action_prob)
+                        args.random_action_prob, args.learner)
 
     def on_done(state: TaskState, footer: dict[str, Any], t0: float) -> None:
         state.in_flight.pop(footer["start"], None)

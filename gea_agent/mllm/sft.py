@@ -265,11 +265,17 @@ def parse_weights(text: str | None) -> dict[str, float] | str | None:
 
 
 def open_sources(paths: Sequence[str]) -> dict[str, Any]:
+    """Each dataset by its name: the benchmark's, or ``NAME`` of an item ``NAME=PATH`` (so two datasets of
+    one benchmark, e.g. expert demonstrations and DAgger labels, can be weighted apart)."""
     sources = {}
-    for path in paths:
-        source = open_source(path)
+    for item in paths:
+        name, sep, path = item.partition("=")
+        if not sep or not name or Path(item).exists() or "/" in name:
+            name, path = None, item
+        source = open_source(path, name=name)
         if source.name in sources:
-            raise ValueError(f"two datasets are both named {source.name!r} ({path}); pass each benchmark once")
+            raise ValueError(f"two datasets are both named {source.name!r} ({path}); pass each benchmark once, "
+                             "or name one NAME=PATH")
         sources[source.name] = source
     return sources
 
@@ -495,7 +501,7 @@ def parse_args(argv: list[str] | None) -> SFTConfig:
     parser = argparse.ArgumentParser(prog="gea-sft", description=__doc__.split("\n\n")[0],
                                      formatter_class=DefaultsHelpFormatter)
     parser.add_argument("--data", nargs="+", required=True, help="training dataset directories (gea-collect, "
-                        "RLDS export or LeRobot layouts)")
+                        "RLDS export or LeRobot layouts); NAME=DIR names one for --weights (default: its benchmark)")
     parser.add_argument("--val-data", nargs="*", default=[], help="held-out episodes for the validation loss")
     parser.add_argument("--out", required=True, help="checkpoint directory (an existing run is resumed)")
     parser.add_argument("--init", help="a GEA checkpoint to fine-tune (a directory or a shipped name such as "

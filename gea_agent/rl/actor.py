@@ -31,6 +31,7 @@
 
 from __future__ import annotations
 
+import re
 from collections import deque
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, nullcontext
@@ -51,6 +52,20 @@ from gea_envs.core import Action, EmbodimentSpec
 from gea_envs.ui_actions import open_text_verbs
 
 LORA_TARGET = r".*language_model.*\.(q_proj|k_proj|v_proj|o_proj|gate_proj|up_proj|down_proj)"
+# --lora-target: a regex of module names, or one of these. "vision" is the paper's target (the LLM) and every
+# Linear before it (SigLIP's attention and MLP, the projector, the frame summary's head); not the paper's
+# setting, which freezes the vision side.
+LORA_TARGETS = ("llm", "vision")
+
+
+def lora_target_modules(backbone: nn.Module, target: str) -> str | list[str]:
+    """``target`` as peft's ``target_modules``: a regex, or the module names the named targets stand for."""
+    if target == "llm":
+        return LORA_TARGET
+    if target == "vision":
+        return [name for name, module in backbone.named_modules() if isinstance(module, nn.Linear)
+                and (re.fullmatch(LORA_TARGET, name) or ("language_model" not in name and "lm_head" not in name))]
+    return target
 MAX_ACTION_TOKENS = 64
 MAX_TREE_TOKENS = 64  # an action set with more decoding prefixes than this is decoded token by token instead
 
@@ -63,10 +78,15 @@ def add_lora(model: GEAModel, r: int, alpha: int, dropout: float, target: str = 
     """
     from peft import LoraConfig, get_peft_model
 
+    modules = lora_target_modules(model.backbone, target)
     for p in model.parameters():
         p.requires_grad_(False)
     peft_model = get_peft_model(model.backbone, LoraConfig(r=r, lora_alpha=alpha, lora_dropout=dropout,
-                                                           target_modules=target, bias="none"))
+                                                           target_modules=modules, bias="none"))
+    convolutions = [n for n, m in model.backbone.named_modules() if n.endswith(".base_layer")
+                    and not isinstance(m, nn.Linear)]
+    if convolutions:  # folding (GEAActorCritic._folded_lora) writes Linear layers only
+        raise ValueError(f"LoRA target {target!r} matched layers that are not Linear: {convolutions[:3]}")
     if not any(p.requires_grad for p in model.parameters()):
         raise ValueError(f"LoRA target {target!r} matched no module of the backbone")
     return peft_model
@@ -369,11 +389,22 @@ class GEAActorCritic(nn.Module):
     def refresh_prefixes(self) -> None:
         """Drop every cached prompt: the weights changed (a PPO update), so the caches are stale.
 
-        The frame cache stays: the vision tower, projector and frame summary are frozen (LoRA is on the LLM only).
+        The frame cache stays while the vision tower, projector and frame summary are frozen (LoRA on the LLM
+        only, the paper's setting); with LoRA on the vision side too it is dropped as well.
         """
         for state in self.slots.values():
             state.prefix = None
         self._stacked_prefix = None
+        if self.vision_trains:
+            self._frame_cache.clear()
+
+    @property
+    def vision_trains(self) -> bool:
+        """Whether any weight before the LLM trains (a LoRA target on the vision side)."""
+        if not hasattr(self, "_vision_trains"):
+            self._vision_trains = any(p.requires_grad for n, p in self.backbone.named_parameters()
+                                      if "language_model" not in n and "lm_head" not in n)
+        return self._vision_trains
 
     def _stack_prefixes(self, prefixes: list[list[tuple[torch.Tensor, torch.Tensor]]],
                         p_max: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
@@ -800,7 +831,7 @@ class GEAActorCritic(nn.Module):
         The distinct prompts go through the LM once, left-padded, with gradients; each sample then reads
         its prompt's keys and values (gathered, so the gradient of every sample reaches its prompt) in the
         ``[pad | prompt | pad | window]`` layout of the rollout's prefix cache (:meth:`_encode`). The vision
-        side is frozen: its outputs are computed without gradients and handed to the LM as encoder outputs.
+        side's outputs are handed to the LM as encoder outputs, with gradients only where it trains.
         """
         from transformers import DynamicCache
         from transformers.modeling_outputs import BaseModelOutputWithPooling
@@ -831,12 +862,13 @@ class GEAActorCritic(nn.Module):
                                   cache=DynamicCache(ddp_cache_data=layers), use_cache=True)
         return out.last_hidden_state, means
 
-    @torch.no_grad()
     def _video_features(self, pixels: Sequence[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        """Pooled visual tokens ``(N, tokens_per_frame, D)`` and vision means ``(N, Dv)`` of ``pixels`` (no cache)."""
+        """Pooled visual tokens ``(N, tokens_per_frame, D)`` and vision means ``(N, Dv)`` of ``pixels`` (no cache);
+        with gradients only where the vision side trains (:attr:`vision_trains`)."""
         device, dtype = self.model.device, next(self.backbone.parameters()).dtype
         self._frame_means = []
-        out = self.backbone.model.get_video_features(torch.stack(list(pixels)).to(device, dtype), return_dict=True)
+        with torch.set_grad_enabled(torch.is_grad_enabled() and self.vision_trains):
+            out = self.backbone.model.get_video_features(torch.stack(list(pixels)).to(device, dtype), return_dict=True)
         return out.pooler_output, torch.cat(self._frame_means)
 
     # -- persistence -----------------------------------------------------------------------------------
