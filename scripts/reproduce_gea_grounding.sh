@@ -13,16 +13,29 @@ SIX=GoToRedBallGrey,GoToRedBall,GoToObj,GoToLocalS8N7,OpenDoorColor,PickupLoc
 
 # session 21's shares of the domains other than MiniWoB
 SHARES21=babyai=3,metaworld=1.5,highway=0.5,langr=0.5,home_pick=1.5,home_place=3,home_nav=0.5
-generalist_mixture() {  # INIT WEIGHTS [gea-sft flags]: every domain of the generalist, MiniWoB's 200 a task
-  local init=$1 weights=$2
+generalist_mixture() {  # INIT WEIGHTS [gea-sft flags]: every domain of the generalist, MiniWoB's 200 a task,
+  local init=$1 weights=$2  # and the NAME=DIR datasets of the array EXTRA_DATA if set (session 26's DAgger labels)
   shift 2
   $BIN/gea-sft --init $init --action-tokenizer $init/action_tokenizer "$@" \
     --data runs/data/babyai-train-128-17k \
     runs/data/metaworld-train-128-5 runs/data/highway-train-128-25 runs/data/langr-train-128-1500 \
     runs/data/home_pick-train-128-vis250 runs/data/home_place-train-128-vis500 runs/data/home_nav-train-128-vis50 \
-    runs/data/miniwob-train-128-200 \
+    runs/data/miniwob-train-128-200 ${EXTRA_DATA[@]+"${EXTRA_DATA[@]}"} \
     --val-data runs/data/babyai-heldout-128 runs/data/home_place-heldout-128-vis runs/data/miniwob-heldout-128 \
     --weights $weights --batch-size 16 --warmup-fraction 0.02 --log-every 250 --save-every 500
+}
+
+six_and_miniwob() {  # RUN PREVIOUS: six BabyAI levels x 20 and MiniWoB 22 x 10, paired vs the shipped model,
+  local run=$1 previous=$2  # random and PREVIOUS (the run it continues)
+  $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks babyai --tasks $SIX --episodes 20 --workers 1 \
+    "${LB[@]}" --out runs/lb/$run-six20
+  $BIN/gea-leaderboard paired runs/lb/$run-six20 runs/lb/ft-miniwob-babyai17
+  $BIN/gea-leaderboard paired runs/lb/$run-six20 runs/lb/$previous-six20
+  $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks miniwob --episodes 10 --workers 1 "${LB[@]}" \
+    --out runs/lb/$run-miniwob
+  for base in random-miniwob ft-miniwob-miniwob $previous-miniwob; do
+    $BIN/gea-leaderboard paired runs/lb/$run-miniwob runs/lb/$base
+  done
 }
 
 miniwob5x_generalist() {  # OUT [gea-sft flags]: session 21's model + MiniWoB's 200 a task at weight 3 (sessions 22-23)
@@ -625,18 +638,6 @@ if [[ $STAGE == digits ]]; then  # session 23: the tiny tokenizer spelled a tap'
     babyai=6,metaworld=3,highway=0.5,langr=1,home_pick=3,home_place=3,home_nav=0.5,miniwob=4 \
     --steps 8000 --lr 2e-4 --val-every 4000 --out runs/gea/probe6k-replay2
   # Session 25: its evaluations, then 1,500 and 3,000 x 16 more with BabyAI at 81% (docs/gea.md, "The replay, longer")
-  six_and_miniwob() {  # RUN PREVIOUS: six BabyAI levels x 20 and MiniWoB 22 x 10, paired vs the shipped model,
-    local run=$1 previous=$2  # random and PREVIOUS (the run it continues)
-    $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks babyai --tasks $SIX --episodes 20 --workers 1 \
-      "${LB[@]}" --out runs/lb/$run-six20
-    $BIN/gea-leaderboard paired runs/lb/$run-six20 runs/lb/ft-miniwob-babyai17
-    $BIN/gea-leaderboard paired runs/lb/$run-six20 runs/lb/$previous-six20
-    $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks miniwob --episodes 10 --workers 1 "${LB[@]}" \
-      --out runs/lb/$run-miniwob
-    for base in random-miniwob ft-miniwob-miniwob $previous-miniwob; do
-      $BIN/gea-leaderboard paired runs/lb/$run-miniwob runs/lb/$base
-    done
-  }
   six_and_miniwob probe6k-replay2 probe6k-replay
   $BIN/gea-leaderboard ends runs/lb/probe6k-replay2-six20
   $BIN/python benchmarks/gea_grounding.py --checkpoint runs/gea/probe6k-replay2 --data runs/data/babyai-heldout-128 \
@@ -648,6 +649,28 @@ if [[ $STAGE == digits ]]; then  # session 23: the tiny tokenizer spelled a tap'
   generalist_mixture runs/gea/probe6k-replay2-bab $BABYAI81 --steps 3000 --lr 2e-4 --val-every 3000 \
     --out runs/gea/probe6k-replay2-bab2
   six_and_miniwob probe6k-replay2-bab2 probe6k-replay2-bab
+fi
+
+if [[ $STAGE == dagger ]]; then  # session 26: DAgger labels on probe6k-replay2's own states (needs digits' runs)
+  LB=(--split test --batch-size 10 --video-episodes 0)
+  FIFTEEN="GoToRedBallGrey GoToRedBall GoToRedBallNoDists GoToObj GoToObjS4 GoToLocalS8N7 GoToRedBlueBall GoToDoor
+    OpenRedDoor OpenDoorColor OpenDoorLoc OpenTwoDoors OpenRedBlueDoors PickupLoc PickupDist"  # not Open, Pickup: slow
+  # the learner (greedy) acts at 75% of the steps, the bot's action is every state's label; 19 min on one core
+  $BIN/gea-collect --benchmark babyai --split train --episodes 200 --render-size 128 --workers 1 --chunk-size 50 \
+    --seed 1 --learner gea:runs/gea/probe6k-replay2 --learner-prob 0.75 --tasks $FIFTEEN \
+    --out runs/data/babyai-train-128-dagger-r2
+  REPLAY2=metaworld=3,highway=0.5,langr=1,home_pick=3,home_place=3,home_nav=0.5,miniwob=4  # probe6k-replay2's, less BabyAI
+  EXTRA_DATA=(babyai_dagger=runs/data/babyai-train-128-dagger-r2)
+  generalist_mixture runs/gea/probe6k-replay2 babyai=6,babyai_dagger=6,$REPLAY2 --steps 3000 --lr 2e-4 \
+    --val-every 3000 --out runs/gea/replay2-dagger                                            # 23 min
+  EXTRA_DATA=()
+  # the control: the same steps and BabyAI share, expert demonstrations only
+  generalist_mixture runs/gea/probe6k-replay2 babyai=12,$REPLAY2 --steps 3000 --lr 2e-4 --val-every 3000 \
+    --out runs/gea/replay2-babctl
+  six_and_miniwob replay2-dagger probe6k-replay2
+  six_and_miniwob replay2-babctl probe6k-replay2
+  $BIN/gea-leaderboard paired runs/lb/replay2-dagger-six20 runs/lb/replay2-babctl-six20
+  $BIN/gea-leaderboard paired runs/lb/replay2-dagger-miniwob runs/lb/replay2-babctl-miniwob
 fi
 
 if [[ $STAGE == long ]]; then

@@ -6,7 +6,7 @@
 # test episodes a level.
 # Every step resumes if interrupted (gea-rl from train_state/, gea-collect and gea-sft from their
 # directories, gea-leaderboard from its episodes.jsonl).
-#   bash scripts/reproduce_gea_rl.sh [data|base|online|snapshot N|success|iql|evals|table|all|s17|s18|s20]
+#   bash scripts/reproduce_gea_rl.sh [data|base|online|snapshot N|success|iql|evals|table|all|s17|s18|s20|s25|s26]
 # s17 (not in all): session 17's runs (docs/rl.md "Session 17"): the step critic, PPO at T=0.25 and the
 # context-3 base, each on the same test episodes; it needs the data and base stages.
 # s18 (not in all): session 18's runs (docs/rl.md "Session 18"): s17's run A with a privileged critic and
@@ -16,6 +16,8 @@
 # data of scripts/reproduce_gea_grounding.sh home-visual.
 # s25 (not in all): session 25's runs (docs/rl.md "Session 25"): PPO from the shipped generalist on one level with
 # 4 epochs, the same as a contextual bandit (gamma 0, dense progress reward), and where the moved probability went.
+# s26 (not in all; after s25): the three-level run continued to 60 updates, its evaluations, and the supervised
+# progress fit with LoRA on the vision side too (gea-rl --lora-target vision).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=.venv/bin
@@ -226,4 +228,25 @@ if [[ $STAGE == s25 ]]; then  # ~40 s an update on one core beside another job; 
     $BIN/gea-leaderboard paired runs/lb/s25-three-$decoding runs/lb/s25-base-l3-$decoding
     $BIN/gea-leaderboard paired runs/lb/s25-three-$decoding runs/lb/s25-base-l3-$decoding --tasks GoToRedBallGrey
   done
+fi
+
+if [[ $STAGE == s26 ]]; then  # ~40 s an update beside other jobs: 30 more updates ~35 min; the evals ~3 min each
+  S25=(--init gea_agent/checkpoints/gea-generalist --render-size 128 --epochs 4 --minibatches 4 --lr 2e-3
+       --value-lr 1e-3 --ent-coef 1e-3 --critic-state privileged --lora-r 16 --lora-alpha 32 --lora-dropout 0
+       --value-hidden 256 --sft-coef 0)
+  # s25's 30-update model is kept aside (what docs/rl.md's session-25 rows measured), then the run resumes to 60
+  [[ -d runs/rl/s25-three-ep4-u30-model ]] || cp -r runs/rl/s25-three-ep4/model runs/rl/s25-three-ep4-u30-model
+  $BIN/gea-rl "${S25[@]}" --env-ids gea/BabyAI-PickupDist-v0 gea/BabyAI-PickupLoc-v0 gea/BabyAI-GoToRedBallGrey-v0 \
+    --envs-per-task 16 --updates 60 --env-options progress_reward=0.1 --out runs/rl/s25-three-ep4
+  LB3=(--benchmarks babyai --tasks PickupDist,PickupLoc,GoToRedBallGrey --episodes 200 --split test --workers 1
+       --batch-size 16 --video-episodes 0)
+  $BIN/gea-leaderboard run --agent gea:runs/rl/s25-three-ep4/model,temperature=1.0 "${LB3[@]}" --out runs/lb/s26-three-u60-t1
+  $BIN/gea-leaderboard run --agent gea:runs/rl/s25-three-ep4/model "${LB3[@]}" --out runs/lb/s26-three-u60-greedy
+  for decoding in t1 greedy; do
+    $BIN/gea-leaderboard paired runs/lb/s26-three-u60-$decoding runs/lb/s25-base-l3-$decoding
+    $BIN/gea-leaderboard paired runs/lb/s26-three-u60-$decoding runs/lb/s25-base-l3-$decoding --tasks GoToRedBallGrey
+    $BIN/gea-leaderboard paired runs/lb/s26-three-u60-$decoding runs/lb/s25-three-$decoding
+  done
+  $BIN/python benchmarks/gea_rl_policy_shift.py --base gea_agent/checkpoints/gea-generalist --fit-progress 120 \
+    --episodes 20 --lora-target vision                                                          # ~8 min
 fi
