@@ -527,6 +527,37 @@ def test_dmc_episodes_labelled_by_the_committed_sac_expert_load_back_identical(t
     assert read_manifest(out)["expert"] == f"sb3:{checkpoint}"
 
 
+def assert_replays_with_expert_labels(out: Path, prob: float, executed_for) -> None:
+    """Replay every recorded episode with the documented generator (default_rng([episode seed, 0xDA27])): each
+    label is the expert's, the frames follow ``executed_for(expert_action, spec, rng)`` at the steps drawn
+    below ``prob``, and the footer lists the steps whose executed action was not the label."""
+    footers = [json.loads(pq.read_metadata(p).metadata[b"gea"]) for p in sorted(out.glob("data/*/*.parquet"))]
+    entries = {e["episode"]: e for f in footers for e in f["episodes"]}
+    episodes = load_episodes(out)
+    assert len(episodes) == 3 and sum(len(e.get("perturbed_steps", [])) for e in entries.values()) > 0
+    env = gym.make("gea/BabyAI-GoToRedBall-v0", split="train", render_size=16)
+    try:
+        spec = gea_envs.spec_of(env)
+        for ep in episodes:
+            expert, rng = gea_envs.make_expert(env), np.random.default_rng([ep.seed, 0xDA27])
+            obs, _ = env.reset(seed=ep.seed)
+            perturbed = []
+            for step, recorded in enumerate(ep.actions):
+                np.testing.assert_array_equal(obs["rgb"], ep.frames[step])
+                action = expert.act(obs)
+                assert action == recorded  # the label is the expert's, also where another action ran
+                if rng.random() < prob:
+                    executed = executed_for(action, spec, rng)
+                    if executed != action:
+                        perturbed.append(step)
+                    action = executed
+                obs, *_ = env.step(action)
+            np.testing.assert_array_equal(obs["rgb"], ep.frames[-1])
+            assert perturbed == entries[ep.episode].get("perturbed_steps", [])
+    finally:
+        env.close()
+
+
 class TurnsLeft:
     """A learner for the DAgger test: always turns left (``--learner tests_module:TurnsLeft``)."""
 
@@ -546,29 +577,7 @@ def test_learner_drives_the_perturbed_steps_and_the_expert_labels_every_state(tm
     learner = f"{__name__}:TurnsLeft"
     args = ["--benchmark", "babyai", "--tasks", "GoToRedBall", "--episodes", "3", "--render-size", "16"]
     assert collect(out, *args, "--learner", learner, "--learner-prob", "0.5") == 0
-    footers = [json.loads(pq.read_metadata(p).metadata[b"gea"]) for p in sorted(out.glob("data/*/*.parquet"))]
-    entries = {e["episode"]: e for f in footers for e in f["episodes"]}
-    episodes = load_episodes(out)
-    assert len(episodes) == 3 and sum(len(e.get("perturbed_steps", [])) for e in entries.values()) > 0
-    env = gym.make("gea/BabyAI-GoToRedBall-v0", split="train", render_size=16)
-    try:
-        for ep in episodes:
-            expert, rng = gea_envs.make_expert(env), np.random.default_rng([ep.seed, 0xDA27])
-            obs, _ = env.reset(seed=ep.seed)
-            perturbed = []
-            for step, recorded in enumerate(ep.actions):
-                np.testing.assert_array_equal(obs["rgb"], ep.frames[step])
-                action = expert.act(obs)
-                assert action == recorded  # the label is the expert's, also where the learner acted
-                if rng.random() < 0.5:
-                    if action != "turn left":
-                        perturbed.append(step)
-                    action = "turn left"
-                obs, *_ = env.step(action)
-            np.testing.assert_array_equal(obs["rgb"], ep.frames[-1])
-            assert perturbed == entries[ep.episode].get("perturbed_steps", [])
-    finally:
-        env.close()
+    assert_replays_with_expert_labels(out, 0.5, lambda action, spec, rng: "turn left")
     manifest = read_manifest(out)
     assert (manifest["learner"], manifest["random_action_prob"]) == (learner, 0.5)
     capsys.readouterr()
@@ -591,30 +600,12 @@ def test_random_action_prob_records_the_expert_label_in_the_states_the_perturbat
     out = tmp_path / "noisy"
     args = ["--benchmark", "babyai", "--tasks", "GoToRedBall", "--episodes", "3", "--render-size", "16"]
     assert collect(out, *args, "--random-action-prob", "0.3") == 0
-    footers = [json.loads(pq.read_metadata(p).metadata[b"gea"]) for p in sorted(out.glob("data/*/*.parquet"))]
-    entries = {e["episode"]: e for f in footers for e in f["episodes"]}
-    episodes = load_episodes(out)
-    assert len(episodes) == 3 and sum(len(e.get("perturbed_steps", [])) for e in entries.values()) > 0
-    env = gym.make("gea/BabyAI-GoToRedBall-v0", split="train", render_size=16)
-    try:
-        spec = gea_envs.spec_of(env)
-        for ep in episodes:
-            expert, rng = gea_envs.make_expert(env), np.random.default_rng([ep.seed, 0xDA27])
-            obs, _ = env.reset(seed=ep.seed)
-            perturbed = []
-            for step, recorded in enumerate(ep.actions):
-                np.testing.assert_array_equal(obs["rgb"], ep.frames[step])
-                action = expert.act(obs)
-                assert action == recorded  # the label is the expert's, also where another action ran
-                if rng.random() < 0.3:
-                    others = [a for a in spec.text_actions if a != action]
-                    action = others[int(rng.integers(len(others)))]
-                    perturbed.append(step)
-                obs, *_ = env.step(action)
-            np.testing.assert_array_equal(obs["rgb"], ep.frames[-1])
-            assert perturbed == entries[ep.episode].get("perturbed_steps", [])
-    finally:
-        env.close()
+
+    def another_action(action, spec, rng):
+        others = [a for a in spec.text_actions if a != action]
+        return others[int(rng.integers(len(others)))]
+
+    assert_replays_with_expert_labels(out, 0.3, another_action)
     assert read_manifest(out)["random_action_prob"] == 0.3
     capsys.readouterr()
     assert collect(out, *args, "--random-action-prob", "0.1") == 2  # another noise level is another dataset
