@@ -671,6 +671,24 @@ if [[ $STAGE == dagger ]]; then  # session 26: DAgger labels on probe6k-replay2'
   six_and_miniwob replay2-babctl probe6k-replay2
   $BIN/gea-leaderboard paired runs/lb/replay2-dagger-six20 runs/lb/replay2-babctl-six20
   $BIN/gea-leaderboard paired runs/lb/replay2-dagger-miniwob runs/lb/replay2-babctl-miniwob
+  # DAgger's second round: the bot labels replay2-dagger's own states (26 min beside two jobs), 3,000 x 16 more
+  $BIN/gea-collect --benchmark babyai --split train --episodes 200 --render-size 128 --workers 1 --chunk-size 50 \
+    --seed 2 --learner gea:runs/gea/replay2-dagger --learner-prob 0.75 --tasks $FIFTEEN \
+    --out runs/data/babyai-train-128-dagger-r3
+  EXTRA_DATA=(babyai_dagger=runs/data/babyai-train-128-dagger-r2 babyai_dagger2=runs/data/babyai-train-128-dagger-r3)
+  generalist_mixture runs/gea/replay2-dagger babyai=4,babyai_dagger=4,babyai_dagger2=4,$REPLAY2 --steps 3000 \
+    --lr 2e-4 --val-every 3000 --out runs/gea/replay2-dagger2
+  six_and_miniwob replay2-dagger2 replay2-dagger
+  for run in replay2-dagger replay2-dagger2; do  # six levels x 100, the shipped model's protocol (~8 min each)
+    $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks babyai --tasks $SIX --episodes 100 --workers 1 \
+      "${LB[@]}" --out runs/lb/$run-six100
+    $BIN/gea-leaderboard paired runs/lb/$run-six100 runs/lb/ft-miniwob-babyai17 --tasks $SIX
+  done
+  $BIN/gea-leaderboard paired runs/lb/replay2-dagger2-six100 runs/lb/replay2-dagger-six100
+  # the third round's labels (replay2-dagger2's states), for the next session
+  $BIN/gea-collect --benchmark babyai --split train --episodes 200 --render-size 128 --workers 1 --chunk-size 50 \
+    --seed 3 --learner gea:runs/gea/replay2-dagger2 --learner-prob 0.75 --tasks $FIFTEEN \
+    --out runs/data/babyai-train-128-dagger-r4
 fi
 
 if [[ $STAGE == long ]]; then
