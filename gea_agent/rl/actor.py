@@ -52,22 +52,20 @@ from gea_envs.core import Action, EmbodimentSpec
 from gea_envs.ui_actions import open_text_verbs
 
 LORA_TARGET = r".*language_model.*\.(q_proj|k_proj|v_proj|o_proj|gate_proj|up_proj|down_proj)"
-# --lora-target: a regex of module names, or one of these. "vision" is the paper's target (the LLM) and every
-# Linear before it (SigLIP's attention and MLP, the projector, the frame summary's head); not the paper's
-# setting, which freezes the vision side.
-LORA_TARGETS = ("llm", "vision")
+MAX_ACTION_TOKENS = 64
+MAX_TREE_TOKENS = 64  # an action set with more decoding prefixes than this is decoded token by token instead
 
 
 def lora_target_modules(backbone: nn.Module, target: str) -> str | list[str]:
-    """``target`` as peft's ``target_modules``: a regex, or the module names the named targets stand for."""
+    """``--lora-target`` as peft's ``target_modules``: ``"llm"`` (the paper's: :data:`LORA_TARGET`), ``"vision"``
+    (that and every Linear before the LLM: SigLIP's attention and MLP, the projector, the frame summary's head;
+    not the paper's setting, which freezes the vision side), or a regex of module names as given."""
     if target == "llm":
         return LORA_TARGET
     if target == "vision":
         return [name for name, module in backbone.named_modules() if isinstance(module, nn.Linear)
                 and (re.fullmatch(LORA_TARGET, name) or ("language_model" not in name and "lm_head" not in name))]
     return target
-MAX_ACTION_TOKENS = 64
-MAX_TREE_TOKENS = 64  # an action set with more decoding prefixes than this is decoded token by token instead
 
 
 def add_lora(model: GEAModel, r: int, alpha: int, dropout: float, target: str = LORA_TARGET) -> Any:
@@ -242,6 +240,10 @@ class GEAActorCritic(nn.Module):
             raise ValueError(f"the value MLP needs >= 2 layers (hidden + PopArt output), got {value_layers}")
         self.model = model
         self.peft = [add_lora(model, lora_r, lora_alpha, lora_dropout, lora_target)]  # a list: not a submodule twice
+        # Whether any weight before the LLM trains (--lora-target vision): then frames are encoded with gradients
+        # in the update and the frame cache is dropped with the prompt caches after it.
+        self.vision_trains = any(p.requires_grad for n, p in self.backbone.named_parameters()
+                                 if "language_model" not in n and "lm_head" not in n)
         backbone_config = model.config.backbone
         width = backbone_config.vision_hidden + backbone_config.text_hidden + state_dim
         layers: list[nn.Module] = []
@@ -397,14 +399,6 @@ class GEAActorCritic(nn.Module):
         self._stacked_prefix = None
         if self.vision_trains:
             self._frame_cache.clear()
-
-    @property
-    def vision_trains(self) -> bool:
-        """Whether any weight before the LLM trains (a LoRA target on the vision side)."""
-        if not hasattr(self, "_vision_trains"):
-            self._vision_trains = any(p.requires_grad for n, p in self.backbone.named_parameters()
-                                      if "language_model" not in n and "lm_head" not in n)
-        return self._vision_trains
 
     def _stack_prefixes(self, prefixes: list[list[tuple[torch.Tensor, torch.Tensor]]],
                         p_max: int) -> list[tuple[torch.Tensor, torch.Tensor]]:

@@ -79,7 +79,7 @@ class RLConfig:
     lora_r: int = 128
     lora_alpha: int = 32
     lora_dropout: float = 0.1
-    lora_target: str = LORA_TARGET  # a regex of module names, or 'llm' / 'vision' (actor.LORA_TARGETS)
+    lora_target: str = LORA_TARGET  # a regex of module names, or 'llm' / 'vision' (actor.lora_target_modules)
     value_hidden: int = 2048
     value_layers: int = 4
     critic_state: str = "none"  # privileged critic input (CRITIC_STATES); the policy never reads it
