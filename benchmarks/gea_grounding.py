@@ -2,7 +2,8 @@
 
 1. ``--checkpoint DIR --data HELDOUT [HELDOUT ...]``: for a trained model,
    - the visual tokens the LM reads for held-out frames of each dataset: mean within-frame token
-     cosine (1.0 = every token the same vector) and across-frame variation;
+     cosine (1.0 = every token the same vector) and across-frame variation; for a "batch" model,
+     where the token norm leaves the dataset (its offset, and its spread across the set and within a frame);
    - teacher-forced accuracy of the greedy constrained last action of held-out spans, against the
      majority-action rate of those targets (a model that plays the prior scores the majority rate);
    - linear probes on raw features (no per-dimension z-scoring) of the synthetic left/right frames:
@@ -52,6 +53,7 @@ from gea_agent.mllm.diagnostics import (
     tap_head_probe,
     tap_probe,
     teacher_forced,
+    token_norm_offsets,
     ui_tap_frames,
     unit_pixels,
     visual_token_stats,
@@ -68,6 +70,9 @@ def checkpoint_report(checkpoint: str, data: list[str], samples: int) -> None:
         sampler = SpanSampler([open_source(path)], context=model.config.context, seed=5, mode="every_target")
         frames = [sampler.sample(i).frames[-1] for i in range(64)]
         print(f"  {path}: {visual_token_stats(visual_tokens(model, frames))}")
+        offsets = token_norm_offsets(model, frames)
+        if offsets is not None:
+            print(f"  {offsets}")
         print(f"  {teacher_forced(model, sampler, samples)}")
     rng = np.random.default_rng(1)
     labels = rng.integers(0, 2, 400)

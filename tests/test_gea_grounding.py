@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -19,6 +21,7 @@ from gea_agent.mllm.diagnostics import (  # noqa: E402
     linear_probe,
     synthetic_frame,
     synthetic_probe,
+    token_norm_offsets,
     visual_token_stats,
     visual_tokens,
 )
@@ -112,6 +115,76 @@ def test_recalibration_gives_the_exact_statistics_of_its_frames() -> None:
     assert torch.allclose(norm.norm.running_var, per_batch, atol=1e-5)
     assert not norm.calibrating and norm.norm.momentum == 0.1
     assert not recalibrate_visual_norm(probe_model("standardize"), batches)  # no norm: nothing to do
+
+
+def test_token_norm_offsets_show_a_set_the_statistics_do_not_fit() -> None:
+    model = probe_model("batch")
+    dark, _ = frames(12)
+    pale = [255 - frame for frame in frames(12, seed=1)[0]]  # white frames with a cyan square
+    recalibrate_visual_norm(model, [model.pixels(dark)[:, 0]])
+    fitted, other = token_norm_offsets(model, dark), token_norm_offsets(model, pale)
+    assert fitted.offset < 0.05 < 1.0 < other.offset  # the norm's statistics are the dark frames' own
+    assert 0 < fitted.within_frame <= fitted.across_set + 1e-6  # a frame spreads less than the whole set
+    assert token_norm_offsets(probe_model("standardize"), dark) is None  # no norm, nothing to measure
+
+
+def _projected(model: GEAModel, batch: list[np.ndarray]) -> torch.Tensor:
+    """The projector's output (every patch) after the visual-token mode's hook."""
+    captured: list[torch.Tensor] = []
+    projector = model.backbone.model.multi_modal_projector
+    handle = projector.register_forward_hook(lambda _m, _i, out: captured.append(out))
+    try:
+        visual_tokens(model, batch)
+    finally:
+        handle.remove()
+    # the mode's own hook runs first and replaces the output; this hook, added after, sees the result
+    return torch.cat(captured)
+
+
+def test_per_domain_token_norm_normalises_each_domain_by_its_own_statistics(tmp_path) -> None:
+    from gea_agent.mllm.model import apply_visual_token_mode
+
+    model = probe_model("batch")
+    dark, _ = frames(12)
+    pale = [255 - frame for frame in frames(12, seed=1)[0]]
+    recalibrate_visual_norm(model, [model.pixels(dark + pale)[:, 0]])  # shared statistics of both
+    shared = _projected(model, pale)
+    model.config = replace(model.config, visual_tokens="batch_domain")
+    apply_visual_token_mode(model.backbone, "batch_domain")
+    norm = _token_norm(model)
+    assert torch.equal(_projected(model, pale), shared)  # empty slots: the shared statistics as before
+    recalibrate_visual_norm(model, [model.pixels(dark)[:, 0], model.pixels(pale)[:, 0]], domains=[0, 1])
+    assert norm.domain_tokens[:2].tolist() == [12 * 16, 12 * 16] and int(norm.domain_tokens[2:].sum()) == 0
+    own = _projected(model, pale)
+    assert own.reshape(-1, own.shape[-1]).mean(0).abs().max() < 1e-3  # centred on the pale frames' own mean
+    assert shared.reshape(-1, shared.shape[-1]).mean(0).abs().max() > 0.1  # the shared norm leaves an offset
+    both = model.pixels(dark + pale)[:, 0]
+    assert norm.domain_of(_raw_projector_tokens(model, dark + pale)).tolist() == [0] * 12 + [1] * 12
+    # each frame by its own domain, whatever else is in the batch, and in training with gradients too
+    model.train()
+    with torch.enable_grad():
+        together = model.backbone.model.get_video_features(both[:, None]).pooler_output
+    alone = visual_tokens(model, pale[:1])
+    assert torch.allclose(together[12, : alone.shape[1]], alone[0], atol=1e-5)
+    assert int(norm.norm.num_batches_tracked) == 2  # the calibrations only: no batch statistics in training
+    model.eval()
+    loaded = GEAModel.load(model.save(tmp_path / "model"))
+    assert loaded.config.visual_tokens == "batch_domain"
+    assert torch.equal(_token_norm(loaded).domain_mean, norm.domain_mean)
+    assert torch.allclose(visual_tokens(loaded, dark + pale), visual_tokens(model, dark + pale), atol=1e-6)
+    recalibrate_visual_norm(model, [model.pixels(pale)[:, 0]], domains=[0])  # another fine-tune's data
+    assert norm.domain_tokens[1] == 0  # the earlier dataset's slot emptied
+
+
+def _raw_projector_tokens(model: GEAModel, batch: list[np.ndarray]) -> torch.Tensor:
+    captured: list[torch.Tensor] = []
+    projector = model.backbone.model.multi_modal_projector
+    handle = projector.linear_2.register_forward_hook(lambda _m, _i, out: captured.append(out))
+    try:
+        visual_tokens(model, batch)
+    finally:
+        handle.remove()
+    return torch.cat(captured)
 
 
 @pytest.mark.parametrize("mode", ["center", "standardize"])

@@ -237,6 +237,19 @@ def test_init_visual_tokens_centres_a_batch_checkpoint_and_refuses_other_modes(d
         train(config(data, tmp_path / "bad", init_visual_tokens="center"), log=lambda *a: None)
 
 
+def test_init_visual_tokens_batch_domain_keeps_statistics_per_dataset(data, tmp_path):
+    # --init-visual-tokens batch_domain: the checkpoint's norm kept, one slot of statistics per dataset of
+    # --data, filled before the first update and at every save; the saved model normalises with them.
+    settings = replace(config(data, tmp_path / "run", init_visual_tokens="batch_domain"),
+                       data=[str(data), f"babyai_dagger={data}"])
+    out = train(settings, log=lambda *a: None)
+    model = GEAModel.load(out)
+    norm = getattr(model.backbone.model.multi_modal_projector, TOKEN_NORM)
+    assert model.config.visual_tokens == "batch_domain"
+    assert (norm.domain_tokens[:2] > 0).all() and int(norm.domain_tokens[2:].sum()) == 0
+    assert not torch.equal(norm.domain_mean[0], norm.domain_mean[1])  # the two datasets' own spans' frames
+
+
 def test_init_split_digits_respells_numbers_and_the_fine_tuned_checkpoint_keeps_it(data, tmp_path):
     from gea_agent.mllm.text import splits_digits
 

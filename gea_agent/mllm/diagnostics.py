@@ -6,6 +6,11 @@ shared component that the LM's RMSNorm cannot remove, and once hid a total colla
 - :func:`visual_token_stats`: are the visual tokens of a frame different from each other
   (mean pairwise cosine within a frame) and from those of other frames (relative variation across
   frames)? A blind model had within-frame cosine 1.0000 and 0.2% variation across frames.
+- :func:`token_norm_offsets`: where a ``"batch"`` model's shared token norm leaves one dataset's frames:
+  the offset of that dataset's mean token from the norm's mean, and the spread of its tokens
+  across the dataset and within one frame, in units of the norm's standard deviation. A domain
+  whose frames the norm's statistics (all domains' together) do not fit shows a large offset;
+  one whose patches look alike (MiniWoB's white pages) a small within-frame spread.
 - :func:`synthetic_probe`: trains a fresh model on a one-frame task whose answer is only in the
   frame (a red square left or right), and reports held-out greedy accuracy (chance 0.5).
 - :func:`babyai_probe`: the same on real BabyAI frames. ``"heading"``, the agent's direction (chance
@@ -40,7 +45,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from gea_agent.mllm.model import GEAModel, recalibrate_visual_norm, small_frame_cnn
+from gea_agent.mllm.model import TOKEN_NORM, GEAModel, recalibrate_visual_norm, small_frame_cnn
 from gea_agent.mllm.prompt import IGNORE, TokenSequence, prompt_text
 from gea_agent.mllm.text import train_bpe_tokenizer
 from gea_envs.core import EmbodimentSpec
@@ -78,6 +83,43 @@ def visual_token_stats(tokens: torch.Tensor) -> TokenStats:
     mean_frame = tokens.mean(0, keepdim=True)
     variation = (tokens - mean_frame).flatten(1).norm(dim=1) / mean_frame.flatten(1).norm().clamp_min(1e-12)
     return TokenStats(float(off_diagonal.mean()), float(variation.mean()), float(tokens.norm(dim=-1).mean()))
+
+
+@dataclass
+class NormOffsets:
+    offset: float  # RMS over channels of (the set's mean token - the norm's running mean) / running std
+    across_set: float  # mean over channels of the normalised tokens' std over all tokens of the set
+    within_frame: float  # the same std within each frame, averaged over frames
+
+    def __str__(self) -> str:
+        return (f"after the token norm: the set's offset {self.offset:.3f}, spread across the set "
+                f"{self.across_set:.3f}, within a frame {self.within_frame:.3f} (units of the norm's std)")
+
+
+@torch.no_grad()
+def token_norm_offsets(model: GEAModel, frames: Sequence[np.ndarray]) -> NormOffsets | None:
+    """The projector's tokens of ``frames`` (every patch, before pooling) normalised by the model's
+    :class:`~gea_agent.mllm.model.VisualTokenNorm` running statistics; None for a model without one.
+
+    Per-domain statistics would make ``offset`` 0 and ``across_set`` 1 for every domain; they help a
+    domain only where its offset is large. A small ``within_frame`` spread is a different defect:
+    the frame's patches map to nearly the same token (high within-frame cosine) whatever the norm.
+    """
+    projector = model.backbone.model.multi_modal_projector
+    norm = getattr(projector, TOKEN_NORM, None)
+    if norm is None:
+        return None
+    captured: list[torch.Tensor] = []
+    hook = projector.linear_2.register_forward_hook(lambda _m, _i, out: captured.append(out.float()))
+    try:
+        visual_tokens(model, frames)
+    finally:
+        hook.remove()
+    tokens = torch.cat(captured)  # (frames, patches, d), the projector's output before the norm
+    z = (tokens - norm.norm.running_mean.float()) / (norm.norm.running_var.float() + norm.norm.eps).sqrt()
+    flat = z.reshape(-1, z.shape[-1])
+    return NormOffsets(offset=float(flat.mean(0).pow(2).mean().sqrt()), across_set=float(flat.std(0).mean()),
+                       within_frame=float(z.std(1).mean()))
 
 
 # -- the synthetic left/right probe ------------------------------------------------------------------------

@@ -83,6 +83,9 @@ def _standardize_frame_tokens(tokens: torch.Tensor) -> torch.Tensor:
     return centred / centred.pow(2).mean(dim=(1, 2), keepdim=True).add(1e-6).sqrt()
 
 
+MAX_TOKEN_NORM_DOMAINS = 16  # slots for per-domain statistics ("batch_domain")
+
+
 class VisualTokenNorm(nn.Module):
     """Batch normalisation of the visual tokens over frames *and* patches, per channel (no affine).
 
@@ -94,14 +97,65 @@ class VisualTokenNorm(nn.Module):
     of the agent's heading stayed at chance for 1,000 updates). Statistics of the batch while
     training with gradients; the running statistics (saved with the checkpoint) otherwise, so
     acting is deterministic and independent of what else is in the batch.
+
+    With per-domain slots (:meth:`add_domains`, mode ``"batch_domain"``) filled by
+    :func:`recalibrate_visual_norm`, every frame is normalised by the statistics of its domain (see
+    :meth:`domain_of`), in training too: fixed statistics, recomputed at each calibration, never
+    those of the batch (a batch holds a few frames of some domains).
     """
 
     def __init__(self, channels: int, momentum: float = 0.1):
         super().__init__()
         self.norm = nn.BatchNorm1d(channels, affine=False, momentum=momentum)
         self.calibrating = False  # see recalibrate_visual_norm
+        self._calibration_domain: int | None = None
+        self._domain_sums: dict[int, list[torch.Tensor]] = {}
+
+    # -- per-domain statistics ("batch_domain") ---------------------------------------------------------
+    @property
+    def has_domains(self) -> bool:
+        return hasattr(self, "domain_mean")
+
+    def add_domains(self, count: int = MAX_TOKEN_NORM_DOMAINS) -> None:
+        """Slots for ``count`` domains' statistics (unused until :func:`recalibrate_visual_norm` fills them)."""
+        if self.has_domains:
+            return
+        channels, device = self.norm.num_features, self.norm.running_mean.device
+        self.register_buffer("domain_mean", torch.zeros(count, channels, device=device))
+        self.register_buffer("domain_var", torch.ones(count, channels, device=device))
+        self.register_buffer("domain_tokens", torch.zeros(count, dtype=torch.long, device=device))
+
+    def domain_of(self, tokens: torch.Tensor) -> torch.Tensor:
+        """``(frames,)``: each frame's domain, the one whose mean token is nearest the frame's mean token
+        (distance in units of the shared statistics' std); frames of different domains (a dark grid, a
+        white page, a rendered table) lie far apart, so no label has to travel with the pixels."""
+        active = self.domain_tokens > 0
+        scale = (self.norm.running_var + self.norm.eps).sqrt()
+        centre = tokens.mean(dim=1)  # (frames, channels)
+        distance = ((centre[:, None] - self.domain_mean[None]) / scale).pow(2).mean(-1)
+        return distance.masked_fill(~active, float("inf")).argmin(dim=1)
+
+    def _per_domain(self, tokens: torch.Tensor) -> torch.Tensor:
+        which = self.domain_of(tokens.detach())
+        mean, var = self.domain_mean[which][:, None], self.domain_var[which][:, None]
+        return (tokens - mean) / (var + self.norm.eps).sqrt()
+
+    def _accumulate(self, tokens: torch.Tensor) -> None:
+        rows = tokens.detach().reshape(-1, tokens.shape[-1]).double()
+        sums = self._domain_sums.setdefault(self._calibration_domain, [rows.new_zeros(rows.shape[1]),
+                                                                       rows.new_zeros(rows.shape[1]), 0])
+        sums[0] += rows.sum(0)
+        sums[1] += rows.pow(2).sum(0)
+        sums[2] += rows.shape[0]
 
     def forward(self, tokens: torch.Tensor) -> torch.Tensor:
+        if self.calibrating and self._calibration_domain is not None:
+            self._accumulate(tokens)
+        elif self.has_domains and bool((self.domain_tokens > 0).any()) and not self.calibrating:
+            if tokens.dim() != 3:
+                raise ValueError(f"per-domain token norm needs (frames, patches, channels) tokens, got "
+                                 f"{tuple(tokens.shape)}")
+            return self._per_domain(tokens)
         use_batch = (self.training and torch.is_grad_enabled()) or self.calibrating
         # nn.BatchNorm1d does the statistics (momentum None: its cumulative average, for recalibration);
         # only which statistics to use is decided here, not by the module's own train/eval flag.
@@ -121,35 +175,62 @@ class VisualTokenNorm(nn.Module):
 # shared offset: within-frame token cosine 0.90 on MiniWoB. Centring each frame after the norm
 # removes it (0.13) and a tap probe then reads a page's rows (0.53 -> 0.96), though on MiniWoB's whole
 # data it did not help; the frame summary at the newline token still carries the frame's mean.
+# "batch_domain" (session 27): the VisualTokenNorm with statistics per domain (the datasets of the
+# fine-tune), each frame normalised by those of the domain whose mean token is nearest its own. The
+# shared statistics leave MiniWoB's acting frames 1.0 std off the norm's mean and spread over 0.4 of its
+# std (BabyAI: 0.74 and 0.91; `benchmarks/gea_grounding.py` prints it); per-domain statistics centre and
+# scale every domain alike without centring each frame (its mean stays, unlike "batch_center").
 VISUAL_TOKEN_MODES = {"none": None, "center": _center_frame_tokens, "standardize": _standardize_frame_tokens,
-                      "batch": VisualTokenNorm, "batch_center": VisualTokenNorm}
-NORMED_MODES = ("batch", "batch_center")  # the modes with a VisualTokenNorm (its statistics saved and calibrated)
+                      "batch": VisualTokenNorm, "batch_center": VisualTokenNorm, "batch_domain": VisualTokenNorm}
+# the modes with a VisualTokenNorm (its statistics saved and calibrated)
+NORMED_MODES = ("batch", "batch_center", "batch_domain")
 TOKEN_NORM = "gea_token_norm"  # the VisualTokenNorm's attribute name on the projector (and in the weights)
 
 
 @torch.no_grad()
-def recalibrate_visual_norm(model: nn.Module, pixel_batches: Sequence[torch.Tensor]) -> bool:
+def recalibrate_visual_norm(model: nn.Module, pixel_batches: Sequence[torch.Tensor],
+                            domains: Sequence[int] | None = None) -> bool:
     """Replace a :class:`VisualTokenNorm`'s running statistics by their exact average over
     ``pixel_batches`` (``(frames, 3, S, S)`` each) at the current weights ("precise BN").
 
     The running averages lag behind weights that are still moving; a checkpoint saved mid-training
     would otherwise act with statistics of earlier weights. Returns False when there is no norm.
+    ``domains`` (one index per batch, for a norm with per-domain slots, "batch_domain"): also each
+    domain's exact mean and variance over its batches' tokens; the slots of domains not given are
+    emptied, so statistics of an earlier fine-tune's data do not linger.
     """
     backbone = getattr(model, "backbone", model)
     norm = getattr(backbone.model.multi_modal_projector, TOKEN_NORM, None)
     if norm is None:
         return False
+    if domains is not None and len(domains) != len(pixel_batches):
+        raise ValueError(f"{len(domains)} domain indices for {len(pixel_batches)} batches")
+    per_domain = domains is not None and norm.has_domains
     momentum = norm.norm.momentum
     norm.norm.reset_running_stats()
     norm.norm.momentum = None  # a cumulative average over the batches below
     norm.calibrating = True
+    norm._domain_sums = {}
     try:
         dtype = next(backbone.parameters()).dtype
-        for pixels in pixel_batches:
-            backbone.model.get_video_features(pixels[:, None].to(norm.norm.running_mean.device, dtype))
+        device = norm.norm.running_mean.device
+        for k, pixels in enumerate(pixel_batches):
+            norm._calibration_domain = int(domains[k]) if per_domain else None  # its tokens summed in its slot
+            backbone.model.get_video_features(pixels[:, None].to(device, dtype))
     finally:
         norm.calibrating = False
+        norm._calibration_domain = None
         norm.norm.momentum = momentum
+    if per_domain:
+        if max(domains) >= len(norm.domain_tokens):
+            raise ValueError(f"domain index {max(domains)}: the norm has {len(norm.domain_tokens)} slots")
+        norm.domain_tokens.zero_()
+        for slot, (total, squares, count) in norm._domain_sums.items():
+            mean = total / count
+            norm.domain_mean[slot] = mean.to(norm.domain_mean.dtype)
+            norm.domain_var[slot] = (squares / count - mean.pow(2)).clamp_min(0).to(norm.domain_var.dtype)
+            norm.domain_tokens[slot] = count
+        norm._domain_sums = {}
     return True
 
 
@@ -172,7 +253,9 @@ def apply_visual_token_mode(backbone: nn.Module, mode: str) -> None:
             norm = VisualTokenNorm(backbone.config.text_config.hidden_size).to(weight.device, weight.dtype)
             projector.add_module(TOKEN_NORM, norm)
         norm = getattr(projector, TOKEN_NORM)
-        transform = norm if mode == "batch" else (lambda tokens: _center_frame_tokens(norm(tokens)))
+        if mode == "batch_domain":
+            norm.add_domains()
+        transform = norm if mode != "batch_center" else (lambda tokens: _center_frame_tokens(norm(tokens)))
     elif hasattr(projector, TOKEN_NORM):
         delattr(projector, TOKEN_NORM)
     if transform is not None:

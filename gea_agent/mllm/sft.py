@@ -45,6 +45,7 @@ with extra_imports("gea-sft"):  # torch, transformers, tokenizers: the 'agent' e
     from gea_agent.data.sampler import Span, SpanSampler
     from gea_agent.mllm.model import (
         NORMED_MODES,
+        TOKEN_NORM,
         VISUAL_TOKEN_MODES,
         GEAModel,
         apply_visual_token_mode,
@@ -80,7 +81,8 @@ class SFTConfig:
     # frame history); the architecture does not depend on it, only the prompts do. None keeps the checkpoint's.
     init_context: int | None = None
     # With --init: fine-tune with this visual-token mode instead of the checkpoint's; only "batch" ->
-    # "batch_center" (the norm and its statistics kept, each frame then centred), see INIT_TOKEN_MODES.
+    # "batch_center" (the norm and its statistics kept, each frame then centred) or "batch_domain" (the norm
+    # kept, statistics per dataset of --data from the first step on), see INIT_TOKEN_MODES.
     init_visual_tokens: str | None = None
     # With --init: make the checkpoint's text tokenizer split digits one by one (gea_agent.mllm.text.split_digits;
     # tiny checkpoints before session 23 spell a UI tap's " 24" and " 37" differently). Ids stay; the saved
@@ -119,7 +121,8 @@ class SFTConfig:
 
 
 # Settings that define the model being built; with --init the checkpoint fixes them instead.
-INIT_TOKEN_MODES = {("batch", "batch_center")}  # (checkpoint's, --init-visual-tokens) pairs a fine-tune may make
+# (checkpoint's, --init-visual-tokens) pairs a fine-tune may make
+INIT_TOKEN_MODES = {("batch", "batch_center"), ("batch", "batch_domain")}
 INIT_FIXED = ("action_tokenizer", "backbone", "context", "text_vocab", "image_size", "visual_tokens",
               "vision_stem", "frame_summary", "patch_size")
 
@@ -346,10 +349,23 @@ def validate(model: GEAModel, sampler: SpanSampler, samples: int, batch_size: in
 
 def calibrate(model: GEAModel, sampler: SpanSampler, spans: int, batch_size: int) -> None:
     """Exact visual-token norm statistics at the current weights, from the first training spans'
-    frames (fixed indices, no random state used: an interrupted run resumes identically)."""
-    frames = [frame for i in range(spans) for frame in sampler.sample(i).frames]
-    batches = [model.pixels(frames[k: k + batch_size])[:, 0] for k in range(0, len(frames), batch_size)]
-    recalibrate_visual_norm(model, batches)
+    frames (fixed indices, no random state used: an interrupted run resumes identically). With
+    ``"batch_domain"`` tokens, also each dataset's own (its index in ``sampler.names`` its slot)."""
+    drawn = [sampler.sample(i) for i in range(spans)]
+    if model.config.visual_tokens != "batch_domain":
+        frames = [frame for span in drawn for frame in span.frames]
+        batches = [model.pixels(frames[k: k + batch_size])[:, 0] for k in range(0, len(frames), batch_size)]
+        recalibrate_visual_norm(model, batches)
+        return
+    by_domain: dict[int, list[Any]] = defaultdict(list)
+    for span in drawn:
+        by_domain[sampler.names.index(span.dataset)].extend(span.frames)
+    batches, domains = [], []
+    for domain, frames in sorted(by_domain.items()):
+        for k in range(0, len(frames), batch_size):
+            batches.append(model.pixels(frames[k: k + batch_size])[:, 0])
+            domains.append(domain)
+    recalibrate_visual_norm(model, batches, domains)
 
 
 def save_checkpoint(accelerator: Any, model: GEAModel, optimizer: Any, scheduler: Any, step: int,
@@ -449,6 +465,11 @@ def train(config: SFTConfig, log: Any = print) -> Path:
     params = sum(p.numel() for p in unwrapped.parameters())
     log(f"GEA {unwrapped.config.backbone.name}: {params / 1e6:.2f}M parameters, datasets {sampler.weights}")
 
+    norm = getattr(unwrapped.backbone.model.multi_modal_projector, TOKEN_NORM, None)
+    if unwrapped.config.visual_tokens == "batch_domain" and not bool((norm.domain_tokens > 0).any()):
+        # per-domain statistics before the first update (a "batch" checkpoint fine-tuned into the mode),
+        # else the first steps would train on the shared ones and the first save switch to the domains'
+        calibrate(unwrapped, sampler, config.calibration_spans, config.batch_size)
     per_step = config.batch_size * config.grad_accum * accelerator.num_processes
     window: dict[str, list[float]] = defaultdict(list)
     t0, samples_done = time.perf_counter(), 0
