@@ -4,6 +4,7 @@
    - the visual tokens the LM reads for held-out frames of each dataset: mean within-frame token
      cosine (1.0 = every token the same vector) and across-frame variation; for a "batch" model,
      where the token norm leaves the dataset (its offset, and its spread across the set and within a frame);
+     ``--domain-norm``: all of it after switching the norm to per-dataset statistics, no update made;
    - teacher-forced accuracy of the greedy constrained last action of held-out spans, against the
      majority-action rate of those targets (a model that plays the prior scores the majority rate);
    - linear probes on raw features (no per-dimension z-scoring) of the synthetic left/right frames:
@@ -34,6 +35,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -59,11 +61,28 @@ from gea_agent.mllm.diagnostics import (
     visual_token_stats,
     visual_tokens,
 )
+from gea_agent.mllm.model import apply_visual_token_mode
+from gea_agent.mllm.sft import calibrate
 from gea_agent.mllm.text import split_digits
 
 
-def checkpoint_report(checkpoint: str, data: list[str], samples: int) -> None:
+def with_domain_norm(model: GEAModel, data: list[str], spans: int = 256) -> GEAModel:
+    """``model`` (a "batch" checkpoint) switched to per-domain token statistics ("batch_domain", what
+    ``gea-sft --init-visual-tokens batch_domain`` starts from), calibrated on ``data``, no update made."""
+    if model.config.visual_tokens != "batch":
+        raise ValueError(f"--domain-norm needs a checkpoint with visual tokens 'batch', not "
+                         f"{model.config.visual_tokens!r}")
+    model.config = replace(model.config, visual_tokens="batch_domain")
+    apply_visual_token_mode(model.backbone, "batch_domain")
+    sources = {open_source(path).name: open_source(path) for path in data}
+    calibrate(model, SpanSampler(sources, context=model.config.context, seed=0, mode="every_target"), spans, 16)
+    return model
+
+
+def checkpoint_report(checkpoint: str, data: list[str], samples: int, domain_norm: bool = False) -> None:
     model = GEAModel.load(checkpoint)
+    if domain_norm:
+        model = with_domain_norm(model, data)
     print(f"{checkpoint}: visual tokens {model.config.visual_tokens!r}, backbone {model.config.backbone.name} "
           f"{model.config.backbone.image_size}px / {model.config.backbone.patch_size}px patches")
     for path in data:
@@ -136,6 +155,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint", help="a GEA checkpoint directory")
     parser.add_argument("--data", nargs="*", default=[], help="held-out dataset directories")
     parser.add_argument("--samples", type=int, default=300, help="held-out spans per dataset")
+    parser.add_argument("--domain-norm", action="store_true",
+                        help="with --checkpoint --data: first switch the checkpoint's token norm to statistics "
+                        "per dataset of --data ('batch_domain'), calibrated on them, no update made")
     parser.add_argument("--synthetic", action="store_true", help="train fresh models on the left/right probe")
     parser.add_argument("--babyai", help="comma-separated BabyAI probes to train fresh models on (heading, side)")
     parser.add_argument("--cnn", action="store_true", help="with --babyai: also train the CNN reference")
@@ -162,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.taps and not args.checkpoint:
         parser.error("--taps fine-tunes a checkpoint: give --checkpoint")
     if args.checkpoint and (args.data or not args.taps):
-        checkpoint_report(args.checkpoint, args.data, args.samples)
+        checkpoint_report(args.checkpoint, args.data, args.samples, args.domain_norm)
     if args.taps:
         tap_report(args)
     if args.synthetic:

@@ -87,7 +87,7 @@ def visual_token_stats(tokens: torch.Tensor) -> TokenStats:
 
 @dataclass
 class NormOffsets:
-    offset: float  # RMS over channels of (the set's mean token - the norm's running mean) / running std
+    offset: float  # RMS over channels of the normalised tokens' mean over the set (0: centred on the set)
     across_set: float  # mean over channels of the normalised tokens' std over all tokens of the set
     within_frame: float  # the same std within each frame, averaged over frames
 
@@ -98,8 +98,9 @@ class NormOffsets:
 
 @torch.no_grad()
 def token_norm_offsets(model: GEAModel, frames: Sequence[np.ndarray]) -> NormOffsets | None:
-    """The projector's tokens of ``frames`` (every patch, before pooling) normalised by the model's
-    :class:`~gea_agent.mllm.model.VisualTokenNorm` running statistics; None for a model without one.
+    """The projector's tokens of ``frames`` (every patch, before pooling) normalised as the model's
+    :class:`~gea_agent.mllm.model.VisualTokenNorm` normalises them (the shared running statistics, or
+    each frame's domain's); None for a model without one.
 
     Per-domain statistics would make ``offset`` 0 and ``across_set`` 1 for every domain; they help a
     domain only where its offset is large. A small ``within_frame`` spread is a different defect:
@@ -116,7 +117,12 @@ def token_norm_offsets(model: GEAModel, frames: Sequence[np.ndarray]) -> NormOff
     finally:
         hook.remove()
     tokens = torch.cat(captured)  # (frames, patches, d), the projector's output before the norm
-    z = (tokens - norm.norm.running_mean.float()) / (norm.norm.running_var.float() + norm.norm.eps).sqrt()
+    if norm.has_domains and bool((norm.domain_tokens > 0).any()):  # each frame by its domain's statistics
+        which = norm.domain_of(tokens)
+        mean, var = norm.domain_mean[which][:, None].float(), norm.domain_var[which][:, None].float()
+    else:
+        mean, var = norm.norm.running_mean.float(), norm.norm.running_var.float()
+    z = (tokens - mean) / (var + norm.norm.eps).sqrt()
     flat = z.reshape(-1, z.shape[-1])
     return NormOffsets(offset=float(flat.mean(0).pow(2).mean().sqrt()), across_set=float(flat.std(0).mean()),
                        within_frame=float(z.std(1).mean()))
