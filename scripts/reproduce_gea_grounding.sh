@@ -691,6 +691,44 @@ if [[ $STAGE == dagger ]]; then  # session 26: DAgger labels on probe6k-replay2'
     --out runs/data/babyai-train-128-dagger-r4
 fi
 
+if [[ $STAGE == domain ]]; then  # session 27: per-domain visual-token statistics, from the shipped model alone
+  LB=(--split test --batch-size 10 --video-episodes 0)
+  G=gea_agent/checkpoints/gea-generalist
+  $BIN/gea-collect --benchmark babyai --split train --episodes 25 --seed 1 --render-size 128 --workers 1 \
+    --chunk-size 50 --out runs/data/babyai-heldout-128 --quiet
+  $BIN/gea-collect --benchmark miniwob --split train --episodes 5 --seed 1 --render-size 128 --workers 1 \
+    --chunk-size 40 --out runs/data/miniwob-heldout-128 --quiet                                # 1.5 min
+  $BIN/gea-collect --benchmark miniwob --split test --episodes 5 --render-size 128 --workers 1 --chunk-size 40 \
+    --out runs/data/miniwob-test-128 --quiet
+  # where the shared norm leaves each domain's acting frames, then the same after the switch, no update made
+  for flag in "" --domain-norm; do
+    $BIN/python benchmarks/gea_grounding.py --checkpoint $G --data runs/data/babyai-heldout-128 \
+      runs/data/miniwob-heldout-128 --samples 300 $flag                                     # ~2 min
+  done
+  $BIN/gea-collect --benchmark babyai --split train --episodes 300 --render-size 128 --workers 1 --chunk-size 100 \
+    --out runs/data/babyai-train-128-5k --quiet
+  $BIN/gea-collect --benchmark miniwob --split train --episodes 40 --render-size 128 --workers 1 --chunk-size 40 \
+    --out runs/data/miniwob-train-128-40 --quiet                                             # ~11 min
+  # the same MiniWoB-heavy fine-tune of the shipped model, shared statistics against per-domain ones
+  for arm in shared:batch domain:batch_domain; do
+    $BIN/gea-sft --init $G --action-tokenizer $G/action_tokenizer --init-split-digits \
+      --init-visual-tokens ${arm#*:} --data runs/data/babyai-train-128-5k runs/data/miniwob-train-128-40 \
+      --val-data runs/data/babyai-heldout-128 runs/data/miniwob-heldout-128 --weights babyai=1,miniwob=3 \
+      --batch-size 16 --warmup-fraction 0.02 --log-every 250 --save-every 500 --steps 2000 --lr 1e-3 \
+      --val-every 1000 --out runs/gea/s27-mw-${arm%%:*}
+  done
+  for arm in shared domain; do
+    $BIN/gea-leaderboard step-accuracy --agent gea:runs/gea/s27-mw-$arm --dataset runs/data/miniwob-test-128 \
+      --out runs/lb/s27-mw-$arm-steps
+    $BIN/gea-leaderboard run --agent gea:runs/gea/s27-mw-$arm --benchmarks babyai --tasks $SIX --episodes 20 \
+      --workers 1 "${LB[@]}" --out runs/lb/s27-mw-$arm-six20
+    $BIN/gea-leaderboard run --agent gea:runs/gea/s27-mw-$arm --benchmarks miniwob --episodes 10 --workers 1 \
+      "${LB[@]}" --out runs/lb/s27-mw-$arm-miniwob
+  done
+  $BIN/gea-leaderboard paired runs/lb/s27-mw-domain-six20 runs/lb/s27-mw-shared-six20
+  $BIN/gea-leaderboard paired runs/lb/s27-mw-domain-miniwob runs/lb/s27-mw-shared-miniwob
+fi
+
 if [[ $STAGE == long ]]; then
   $BIN/gea-sft --data runs/data/babyai-train-128 --val-data runs/data/babyai-heldout-128 "${COMMON[@]}" \
     --vision-stem conv --steps 40000 --lr 2e-3 --warmup-fraction 0.01 --val-every 500 --val-samples 256 \

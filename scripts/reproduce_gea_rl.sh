@@ -6,7 +6,7 @@
 # test episodes a level.
 # Every step resumes if interrupted (gea-rl from train_state/, gea-collect and gea-sft from their
 # directories, gea-leaderboard from its episodes.jsonl).
-#   bash scripts/reproduce_gea_rl.sh [data|base|online|snapshot N|success|iql|evals|table|all|s17|s18|s20|s25|s26]
+#   bash scripts/reproduce_gea_rl.sh [data|base|online|snapshot N|success|iql|evals|table|all|s17|s18|s20|s25|s26|s27]
 # s17 (not in all): session 17's runs (docs/rl.md "Session 17"): the step critic, PPO at T=0.25 and the
 # context-3 base, each on the same test episodes; it needs the data and base stages.
 # s18 (not in all): session 18's runs (docs/rl.md "Session 18"): s17's run A with a privileged critic and
@@ -18,6 +18,8 @@
 # 4 epochs, the same as a contextual bandit (gamma 0, dense progress reward), and where the moved probability went.
 # s26 (not in all; after s25): the three-level run continued to 60 updates, its evaluations, and the supervised
 # progress fit with LoRA on the vision side too (gea-rl --lora-target vision).
+# s27 (not in all): three levels where greedy decoding loops (GoToDoor, GoToRedBlueBall, GoToRedBall): PPO sampled
+# at T=0.25, where the rollouts meet loops as greedy decoding does, against the same at T=1 (stopped at 17 updates).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=.venv/bin
@@ -249,4 +251,32 @@ if [[ $STAGE == s26 ]]; then  # ~40 s an update beside other jobs: 30 more updat
   done
   $BIN/python benchmarks/gea_rl_policy_shift.py --base gea_agent/checkpoints/gea-generalist --fit-progress 120 \
     --episodes 20 --lora-target vision                                                          # ~8 min
+fi
+
+if [[ $STAGE == s27 ]]; then  # ~2 min an update beside other jobs; the evals ~3-5 min each
+  S25=(--init gea_agent/checkpoints/gea-generalist --render-size 128 --epochs 4 --minibatches 4 --lr 2e-3
+       --value-lr 1e-3 --ent-coef 1e-3 --critic-state privileged --lora-r 16 --lora-alpha 32 --lora-dropout 0
+       --value-hidden 256 --sft-coef 0)
+  G=gea_agent/checkpoints/gea-generalist
+  # which levels: the base at T=1 on 50 train episodes a level, against its greedy 17 x 100 (docs/gea.md)
+  $BIN/gea-leaderboard run --agent gea:$G,temperature=1.0 --benchmarks babyai \
+    --tasks GoToRedBall,GoToRedBlueBall,GoToDoor,OpenTwoDoors,OpenRedBlueDoors,OpenDoorLoc --episodes 50 --split train \
+    --workers 1 --batch-size 16 --video-episodes 0 --out runs/lb/s27-base-select-t1
+  IDS=(gea/BabyAI-GoToDoor-v0 gea/BabyAI-GoToRedBlueBall-v0 gea/BabyAI-GoToRedBall-v0)
+  $BIN/gea-rl "${S25[@]}" --env-ids "${IDS[@]}" --envs-per-task 16 --updates 30 --env-options progress_reward=0.1 \
+    --temperature 0.25 --out runs/rl/s27-loops-t025                                          # ~55 min
+  $BIN/gea-rl "${S25[@]}" --env-ids "${IDS[@]}" --envs-per-task 16 --updates 17 --env-options progress_reward=0.1 \
+    --temperature 1.0 --out runs/rl/s27-loops-t1        # stopped at 17 updates to free a core (~30 min)
+  LB3=(--benchmarks babyai --tasks GoToDoor,GoToRedBlueBall,GoToRedBall --episodes 200 --split test --workers 1
+       --batch-size 16 --video-episodes 0)
+  for arm in $G:s27-base-loops runs/rl/s27-loops-t025/model:s27-loops-t025 runs/rl/s27-loops-t1/model:s27-loops-t1-u17; do
+    for decoding in greedy:"" t025:,temperature=0.25 t1:,temperature=1.0; do
+      $BIN/gea-leaderboard run --agent gea:${arm%%:*}${decoding#*:} "${LB3[@]}" --out runs/lb/${arm#*:}-${decoding%%:*}
+    done
+  done
+  for run in s27-loops-t025 s27-loops-t1-u17; do
+    for decoding in greedy t025 t1; do
+      $BIN/gea-leaderboard paired runs/lb/$run-$decoding runs/lb/s27-base-loops-$decoding
+    done
+  done
 fi
