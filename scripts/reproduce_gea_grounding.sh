@@ -709,24 +709,29 @@ if [[ $STAGE == domain ]]; then  # session 27: per-domain visual-token statistic
     --out runs/data/babyai-train-128-5k --quiet
   $BIN/gea-collect --benchmark miniwob --split train --episodes 40 --render-size 128 --workers 1 --chunk-size 40 \
     --out runs/data/miniwob-train-128-40 --quiet                                             # ~11 min
-  # the same MiniWoB-heavy fine-tune of the shipped model, shared statistics against per-domain ones
-  for arm in shared:batch domain:batch_domain; do
-    $BIN/gea-sft --init $G --action-tokenizer $G/action_tokenizer --init-split-digits \
-      --init-visual-tokens ${arm#*:} --data runs/data/babyai-train-128-5k runs/data/miniwob-train-128-40 \
-      --val-data runs/data/babyai-heldout-128 runs/data/miniwob-heldout-128 --weights babyai=1,miniwob=3 \
-      --batch-size 16 --warmup-fraction 0.02 --log-every 250 --save-every 500 --steps 2000 --lr 1e-3 \
-      --val-every 1000 --out runs/gea/s27-mw-${arm%%:*}
+  # the same fine-tune of the shipped model, shared statistics against per-domain ones, with MiniWoB at 75% of
+  # the spans (mw) and at 20% (mw20, a minority as in the generalist's mixture); ~24 min each, two side by side
+  $BIN/gea-leaderboard step-accuracy --agent gea:$G --dataset runs/data/miniwob-test-128 --out runs/lb/s27-shipped-steps
+  $BIN/gea-leaderboard run --agent gea:$G --benchmarks babyai --tasks $SIX --episodes 20 --workers 1 "${LB[@]}" \
+    --out runs/lb/s27-shipped-six20
+  for mix in mw:babyai=1,miniwob=3 mw20:babyai=4,miniwob=1; do
+    for arm in shared:batch domain:batch_domain; do
+      run=s27-${mix%%:*}-${arm%%:*}
+      $BIN/gea-sft --init $G --action-tokenizer $G/action_tokenizer --init-split-digits \
+        --init-visual-tokens ${arm#*:} --data runs/data/babyai-train-128-5k runs/data/miniwob-train-128-40 \
+        --val-data runs/data/babyai-heldout-128 runs/data/miniwob-heldout-128 --weights ${mix#*:} \
+        --batch-size 16 --warmup-fraction 0.02 --log-every 250 --save-every 500 --steps 2000 --lr 1e-3 \
+        --val-every 1000 --out runs/gea/$run
+      $BIN/gea-leaderboard step-accuracy --agent gea:runs/gea/$run --dataset runs/data/miniwob-test-128 \
+        --out runs/lb/$run-steps
+      $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks babyai --tasks $SIX --episodes 20 \
+        --workers 1 "${LB[@]}" --out runs/lb/$run-six20
+      $BIN/gea-leaderboard paired runs/lb/$run-six20 runs/lb/s27-shipped-six20
+      $BIN/python benchmarks/gea_grounding.py --checkpoint runs/gea/$run --data runs/data/babyai-heldout-128 \
+        runs/data/miniwob-heldout-128 --samples 100
+    done
+    $BIN/gea-leaderboard paired runs/lb/s27-${mix%%:*}-domain-six20 runs/lb/s27-${mix%%:*}-shared-six20
   done
-  for arm in shared domain; do
-    $BIN/gea-leaderboard step-accuracy --agent gea:runs/gea/s27-mw-$arm --dataset runs/data/miniwob-test-128 \
-      --out runs/lb/s27-mw-$arm-steps
-    $BIN/gea-leaderboard run --agent gea:runs/gea/s27-mw-$arm --benchmarks babyai --tasks $SIX --episodes 20 \
-      --workers 1 "${LB[@]}" --out runs/lb/s27-mw-$arm-six20
-    $BIN/gea-leaderboard run --agent gea:runs/gea/s27-mw-$arm --benchmarks miniwob --episodes 10 --workers 1 \
-      "${LB[@]}" --out runs/lb/s27-mw-$arm-miniwob
-  done
-  $BIN/gea-leaderboard paired runs/lb/s27-mw-domain-six20 runs/lb/s27-mw-shared-six20
-  $BIN/gea-leaderboard paired runs/lb/s27-mw-domain-miniwob runs/lb/s27-mw-shared-miniwob
 fi
 
 if [[ $STAGE == long ]]; then
