@@ -732,6 +732,12 @@ if [[ $STAGE == domain ]]; then  # session 27: per-domain visual-token statistic
     done
     $BIN/gea-leaderboard paired runs/lb/s27-${mix%%:*}-domain-six20 runs/lb/s27-${mix%%:*}-shared-six20
   done
+  # MiniWoB online for the arm with the highest step accuracy, beside random on the same episodes (~8 min each)
+  $BIN/gea-leaderboard run --agent gea:runs/gea/s27-mw-shared --benchmarks miniwob --episodes 10 --workers 2 \
+    "${LB[@]}" --out runs/lb/s27-mw-shared-miniwob
+  $BIN/gea-leaderboard run --agent random --benchmarks miniwob --episodes 10 --workers 2 "${LB[@]}" \
+    --out runs/lb/s27-random-miniwob
+  $BIN/gea-leaderboard paired runs/lb/s27-mw-shared-miniwob runs/lb/s27-random-miniwob
 fi
 
 if [[ $STAGE == long ]]; then
