@@ -74,7 +74,7 @@ def with_domain_norm(model: GEAModel, data: list[str], spans: int = 256) -> GEAM
                          f"{model.config.visual_tokens!r}")
     model.config = replace(model.config, visual_tokens="batch_domain")
     apply_visual_token_mode(model.backbone, "batch_domain")
-    sources = {open_source(path).name: open_source(path) for path in data}
+    sources = {source.name: source for source in map(open_source, data)}
     calibrate(model, SpanSampler(sources, context=model.config.context, seed=0, mode="every_target"), spans, 16)
     return model
 

@@ -117,12 +117,8 @@ def token_norm_offsets(model: GEAModel, frames: Sequence[np.ndarray]) -> NormOff
     finally:
         hook.remove()
     tokens = torch.cat(captured)  # (frames, patches, d), the projector's output before the norm
-    if norm.has_domains and bool((norm.domain_tokens > 0).any()):  # each frame by its domain's statistics
-        which = norm.domain_of(tokens)
-        mean, var = norm.domain_mean[which][:, None].float(), norm.domain_var[which][:, None].float()
-    else:
-        mean, var = norm.norm.running_mean.float(), norm.norm.running_var.float()
-    z = (tokens - mean) / (var + norm.norm.eps).sqrt()
+    mean, var = norm.statistics(tokens)  # each frame's domain's, or the shared running ones
+    z = (tokens - mean.float()) / (var.float() + norm.norm.eps).sqrt()
     flat = z.reshape(-1, z.shape[-1])
     return NormOffsets(offset=float(flat.mean(0).pow(2).mean().sqrt()), across_set=float(flat.std(0).mean()),
                        within_frame=float(z.std(1).mean()))

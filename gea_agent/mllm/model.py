@@ -109,7 +109,7 @@ class VisualTokenNorm(nn.Module):
         self.norm = nn.BatchNorm1d(channels, affine=False, momentum=momentum)
         self.calibrating = False  # see recalibrate_visual_norm
         self._calibration_domain: int | None = None
-        self._domain_sums: dict[int, list[torch.Tensor]] = {}
+        self._domain_sums: dict[int, tuple[torch.Tensor, torch.Tensor, int]] = {}  # sum, sum of squares, count
 
     # -- per-domain statistics ("batch_domain") ---------------------------------------------------------
     @property
@@ -135,27 +135,34 @@ class VisualTokenNorm(nn.Module):
         distance = ((centre[:, None] - self.domain_mean[None]) / scale).pow(2).mean(-1)
         return distance.masked_fill(~active, float("inf")).argmin(dim=1)
 
-    def _per_domain(self, tokens: torch.Tensor) -> torch.Tensor:
+    @property
+    def uses_domains(self) -> bool:
+        """Whether frames are normalised per domain (slots exist and a calibration filled some)."""
+        return self.has_domains and bool((self.domain_tokens > 0).any())
+
+    def statistics(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The mean and variance that normalise ``(frames, patches, channels)`` tokens at acting time:
+        each frame's domain's (broadcast ``(frames, 1, channels)``) or the shared running ones."""
+        if not self.uses_domains:
+            return self.norm.running_mean, self.norm.running_var
         which = self.domain_of(tokens.detach())
-        mean, var = self.domain_mean[which][:, None], self.domain_var[which][:, None]
-        return (tokens - mean) / (var + self.norm.eps).sqrt()
+        return self.domain_mean[which][:, None], self.domain_var[which][:, None]
 
     def _accumulate(self, tokens: torch.Tensor) -> None:
         rows = tokens.detach().reshape(-1, tokens.shape[-1]).double()
-        sums = self._domain_sums.setdefault(self._calibration_domain, [rows.new_zeros(rows.shape[1]),
-                                                                       rows.new_zeros(rows.shape[1]), 0])
-        sums[0] += rows.sum(0)
-        sums[1] += rows.pow(2).sum(0)
-        sums[2] += rows.shape[0]
+        total, squares, count = self._domain_sums.get(self._calibration_domain, (0.0, 0.0, 0))
+        self._domain_sums[self._calibration_domain] = (total + rows.sum(0), squares + rows.pow(2).sum(0),
+                                                       count + rows.shape[0])
 
     def forward(self, tokens: torch.Tensor) -> torch.Tensor:
         if self.calibrating and self._calibration_domain is not None:
             self._accumulate(tokens)
-        elif self.has_domains and bool((self.domain_tokens > 0).any()) and not self.calibrating:
+        elif not self.calibrating and self.uses_domains:
             if tokens.dim() != 3:
                 raise ValueError(f"per-domain token norm needs (frames, patches, channels) tokens, got "
                                  f"{tuple(tokens.shape)}")
-            return self._per_domain(tokens)
+            mean, var = self.statistics(tokens)
+            return (tokens - mean) / (var + self.norm.eps).sqrt()
         use_batch = (self.training and torch.is_grad_enabled()) or self.calibrating
         # nn.BatchNorm1d does the statistics (momentum None: its cumulative average, for recalibration);
         # only which statistics to use is decided here, not by the module's own train/eval flag.
@@ -206,6 +213,8 @@ def recalibrate_visual_norm(model: nn.Module, pixel_batches: Sequence[torch.Tens
     if domains is not None and len(domains) != len(pixel_batches):
         raise ValueError(f"{len(domains)} domain indices for {len(pixel_batches)} batches")
     per_domain = domains is not None and norm.has_domains
+    if per_domain and domains and max(domains) >= len(norm.domain_tokens):
+        raise ValueError(f"domain index {max(domains)}: the norm has {len(norm.domain_tokens)} slots")
     momentum = norm.norm.momentum
     norm.norm.reset_running_stats()
     norm.norm.momentum = None  # a cumulative average over the batches below
@@ -222,8 +231,6 @@ def recalibrate_visual_norm(model: nn.Module, pixel_batches: Sequence[torch.Tens
         norm._calibration_domain = None
         norm.norm.momentum = momentum
     if per_domain:
-        if max(domains) >= len(norm.domain_tokens):
-            raise ValueError(f"domain index {max(domains)}: the norm has {len(norm.domain_tokens)} slots")
         norm.domain_tokens.zero_()
         for slot, (total, squares, count) in norm._domain_sums.items():
             mean = total / count

@@ -466,7 +466,7 @@ def train(config: SFTConfig, log: Any = print) -> Path:
     log(f"GEA {unwrapped.config.backbone.name}: {params / 1e6:.2f}M parameters, datasets {sampler.weights}")
 
     norm = getattr(unwrapped.backbone.model.multi_modal_projector, TOKEN_NORM, None)
-    if unwrapped.config.visual_tokens == "batch_domain" and not bool((norm.domain_tokens > 0).any()):
+    if unwrapped.config.visual_tokens == "batch_domain" and not norm.uses_domains:
         # per-domain statistics before the first update (a "batch" checkpoint fine-tuned into the mode),
         # else the first steps would train on the shared ones and the first save switch to the domains'
         calibrate(unwrapped, sampler, config.calibration_spans, config.batch_size)
