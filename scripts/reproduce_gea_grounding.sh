@@ -740,6 +740,40 @@ if [[ $STAGE == domain ]]; then  # session 27: per-domain visual-token statistic
   $BIN/gea-leaderboard paired runs/lb/s27-mw-shared-miniwob runs/lb/s27-random-miniwob
 fi
 
+if [[ $STAGE == grow ]]; then  # session 28: room for MiniWoB (a grown model) and DAgger labels that hold BabyAI
+  LB=(--split test --batch-size 10 --video-episodes 0)
+  G=gea_agent/checkpoints/gea-generalist
+  FIFTEEN="GoToRedBallGrey GoToRedBall GoToRedBallNoDists GoToObj GoToObjS4 GoToLocalS8N7 GoToRedBlueBall GoToDoor
+    OpenRedDoor OpenDoorColor OpenDoorLoc OpenTwoDoors OpenRedBlueDoors PickupLoc PickupDist"
+  # the bot's labels on the shipped model's own states (it acts greedily at 75% of the steps); ~25 min beside a run
+  $BIN/gea-collect --benchmark babyai --split train --episodes 200 --render-size 128 --workers 1 --chunk-size 50 \
+    --seed 1 --learner gea:$G --learner-prob 0.75 --tasks $FIFTEEN --out runs/data/babyai-train-128-dagger-shipped
+  # session 27's 75% MiniWoB fine-tune (s27-mw-shared, the control) changed one way each: grown first, or
+  # half of its BabyAI spans DAgger labels, or both (~30 min each, two side by side)
+  sft75() {  # OUT [gea-sft flags]
+    local out=$1
+    shift
+    $BIN/gea-sft --init $G --action-tokenizer $G/action_tokenizer --init-split-digits "$@" \
+      --val-data runs/data/babyai-heldout-128 runs/data/miniwob-heldout-128 --batch-size 16 --warmup-fraction 0.02 \
+      --log-every 250 --save-every 500 --steps 2000 --lr 1e-3 --val-every 1000 --out runs/gea/$out
+  }
+  GROW=text_layers=4,text_intermediate=512,vision_layers=3,vision_intermediate=256
+  MIX=(--data runs/data/babyai-train-128-5k runs/data/miniwob-train-128-40)
+  DAGGER=(--data runs/data/babyai-train-128-5k babyai_dagger=runs/data/babyai-train-128-dagger-shipped
+    runs/data/miniwob-train-128-40)
+  sft75 s28-mw-grown --init-grow $GROW "${MIX[@]}" --weights babyai=1,miniwob=3
+  sft75 s28-mw-dagger "${DAGGER[@]}" --weights babyai=0.5,babyai_dagger=0.5,miniwob=3
+  sft75 s28-mw-grown-dagger --init-grow $GROW "${DAGGER[@]}" --weights babyai=0.5,babyai_dagger=0.5,miniwob=3
+  for run in s28-mw-grown s28-mw-dagger s28-mw-grown-dagger; do
+    $BIN/gea-leaderboard step-accuracy --agent gea:runs/gea/$run --dataset runs/data/miniwob-test-128 \
+      --out runs/lb/$run-steps
+    $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks babyai --tasks $SIX --episodes 20 \
+      --workers 1 "${LB[@]}" --out runs/lb/$run-six20
+    $BIN/gea-leaderboard paired runs/lb/$run-six20 runs/lb/s27-shipped-six20
+    $BIN/gea-leaderboard paired runs/lb/$run-six20 runs/lb/s27-mw-shared-six20
+  done
+fi
+
 if [[ $STAGE == long ]]; then
   $BIN/gea-sft --data runs/data/babyai-train-128 --val-data runs/data/babyai-heldout-128 "${COMMON[@]}" \
     --vision-stem conv --steps 40000 --lr 2e-3 --warmup-fraction 0.01 --val-every 500 --val-samples 256 \

@@ -278,3 +278,14 @@ def test_a_named_dataset_is_its_own_source_and_weight(data):
     assert sampler.weights == pytest.approx({"babyai": 0.25, "babyai_dagger": 0.75})
     drawn = [sampler.draw(i)[0] for i in range(400)]
     assert 0.65 < np.mean(drawn) < 0.85  # index 1 is the named copy
+
+
+def test_init_grow_fine_tunes_a_grown_checkpoint(data, tmp_path):
+    growth = "text_layers=3,text_intermediate=384"  # that it starts where the checkpoint was: test_gea_grow.py
+    tuned = GEAModel.load(train(config(data, tmp_path / "run", init_grow=growth, steps=4), log=lambda *a: None))
+    assert (tuned.config.backbone.text_layers, tuned.config.backbone.text_intermediate) == (3, 384)
+    assert tuned.config.info["grown"] == [growth]
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["identity"]["init_grow"] == growth
+    assert main(["--data", str(data), "--out", str(tmp_path / "bad"), "--init-grow", growth]) == 2  # needs --init
+    assert main(["--data", str(data), "--out", str(tmp_path / "bad2"), "--init", "babyai",
+                 "--init-grow", "text_width=256"]) == 2

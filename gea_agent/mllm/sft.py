@@ -88,6 +88,10 @@ class SFTConfig:
     # tiny checkpoints before session 23 spell a UI tap's " 24" and " 37" differently). Ids stay; the saved
     # checkpoint keeps the splitting tokenizer.
     init_split_digits: bool = False
+    # With --init: grow the checkpoint first (gea_agent.mllm.grow: more layers / wider MLPs whose outputs start at
+    # zero, so the model computes what it did), e.g. "text_layers=4,text_intermediate=512": room for a new
+    # domain without taking the old ones' weights. None keeps the checkpoint's sizes.
+    init_grow: str | None = None
     weights: str | None = None  # "paper" or "name=w,name=w"
     span_mode: str = "every_target"
     seed: int = 0
@@ -144,7 +148,13 @@ def with_init_settings(config: SFTConfig) -> SFTConfig:
     if not config.init:
         if config.init_split_digits:
             raise ValueError("--init-split-digits needs --init: a model built here already splits digits")
+        if config.init_grow:
+            raise ValueError("--init-grow needs --init: a model built here takes its sizes from --backbone")
         return config
+    if config.init_grow:
+        from gea_agent.mllm.grow import parse_growth
+
+        parse_growth(config.init_grow)  # a bad spec fails before any data is opened
     from gea_agent.mllm.model import ACTION_TOKENIZER_DIR, CONFIG_FILE, GEAConfig
 
     path = init_checkpoint(config)
@@ -208,6 +218,10 @@ def load_init(config: SFTConfig, sources: dict[str, Any]) -> GEAModel:
         from gea_agent.mllm.text import split_digits
 
         split_digits(model.text_tokenizer)  # model.prompts encodes with the same object
+    if config.init_grow:
+        from gea_agent.mllm.grow import grow, parse_growth
+
+        grow(model, parse_growth(config.init_grow), seed=config.seed)
     if config.action_tokenizer:  # with_init_settings lets one through for a checkpoint without one or one it extends
         from gea_agent.tokenizer import ActionTokenizer
 
@@ -539,6 +553,10 @@ def parse_args(argv: list[str] | None) -> SFTConfig:
     parser.add_argument("--init-split-digits", action="store_true",
                         help="with --init: make the checkpoint's text tokenizer give every digit its own token (as "
                         "Qwen2 and tiny models built since session 23 do), so a tap's coordinates are spelled one way")
+    parser.add_argument("--init-grow", metavar="SPEC",
+                        help="with --init: grow the checkpoint before fine-tuning, its outputs unchanged (new layers "
+                        "and MLP units start with zero output), e.g. text_layers=4,text_intermediate=512; sizes: "
+                        "text_layers, text_intermediate, vision_layers, vision_intermediate")
     for name in ("steps", "batch_size", "grad_accum", "context", "seed", "text_vocab", "save_every", "val_every",
                  "calibration_spans", "val_samples", "log_every", "image_size", "patch_size"):
         parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=getattr(defaults, name))
