@@ -753,9 +753,9 @@ if [[ $STAGE == grow ]]; then  # session 28: room for MiniWoB (a grown model) an
   sft75() {  # OUT [gea-sft flags]
     local out=$1
     shift
-    $BIN/gea-sft --init $G --action-tokenizer $G/action_tokenizer --init-split-digits "$@" \
+    $BIN/gea-sft --init $G --action-tokenizer $G/action_tokenizer --init-split-digits \
       --val-data runs/data/babyai-heldout-128 runs/data/miniwob-heldout-128 --batch-size 16 --warmup-fraction 0.02 \
-      --log-every 250 --save-every 500 --steps 2000 --lr 1e-3 --val-every 1000 --out runs/gea/$out
+      --log-every 250 --save-every 500 --steps 2000 --lr 1e-3 --val-every 1000 --out runs/gea/$out "$@"  # last wins
   }
   GROW=text_layers=4,text_intermediate=512,vision_layers=3,vision_intermediate=256
   MIX=(--data runs/data/babyai-train-128-5k runs/data/miniwob-train-128-40)
@@ -772,6 +772,21 @@ if [[ $STAGE == grow ]]; then  # session 28: room for MiniWoB (a grown model) an
     $BIN/gea-leaderboard paired runs/lb/$run-six20 runs/lb/s27-shipped-six20
     $BIN/gea-leaderboard paired runs/lb/$run-six20 runs/lb/s27-mw-shared-six20
   done
+  # the DAgger arm's recipe three times as long, on MiniWoB's 200 episodes a task (28 min to collect)
+  $BIN/gea-collect --benchmark miniwob --split train --episodes 200 --seed 3 --render-size 128 --workers 1 \
+    --chunk-size 40 --out runs/data/miniwob-train-128-200 --quiet
+  sft75 s28-mw200-dagger-6k --data runs/data/babyai-train-128-5k \
+    babyai_dagger=runs/data/babyai-train-128-dagger-shipped runs/data/miniwob-train-128-200 \
+    --weights babyai=0.5,babyai_dagger=0.5,miniwob=3 --steps 6000 --val-every 2000
+  run=s28-mw200-dagger-6k
+  $BIN/gea-leaderboard step-accuracy --agent gea:runs/gea/$run --dataset runs/data/miniwob-test-128 \
+    --out runs/lb/$run-steps
+  $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks babyai --tasks $SIX --episodes 20 --workers 1 \
+    "${LB[@]}" --out runs/lb/$run-six20
+  $BIN/gea-leaderboard paired runs/lb/$run-six20 runs/lb/s27-shipped-six20
+  $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks miniwob --episodes 10 --workers 2 "${LB[@]}" \
+    --out runs/lb/$run-miniwob
+  $BIN/gea-leaderboard paired runs/lb/$run-miniwob runs/lb/s27-random-miniwob
 fi
 
 if [[ $STAGE == long ]]; then
