@@ -784,6 +784,8 @@ if [[ $STAGE == grow ]]; then  # session 28: room for MiniWoB (a grown model) an
   $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks babyai --tasks $SIX --episodes 20 --workers 1 \
     "${LB[@]}" --out runs/lb/$run-six20
   $BIN/gea-leaderboard paired runs/lb/$run-six20 runs/lb/s27-shipped-six20
+  $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks babyai --tasks $SIX --episodes 100 --workers 1 \
+    "${LB[@]}" --out runs/lb/$run-six100
   $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks miniwob --episodes 10 --workers 2 "${LB[@]}" \
     --out runs/lb/$run-miniwob
   $BIN/gea-leaderboard paired runs/lb/$run-miniwob runs/lb/s27-random-miniwob

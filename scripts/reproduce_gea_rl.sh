@@ -280,3 +280,19 @@ if [[ $STAGE == s27 ]]; then  # ~2 min an update beside other jobs; the evals ~3
     done
   done
 fi
+
+if [[ $STAGE == s28 ]]; then  # online RL from the stage-1-free model (the paper's "MLLM + online RL" arm); ~35 min
+  # The tiny model of the generalist's architecture, no stage 1: built on BabyAI's data (its text tokenizer and
+  # token-norm statistics), saved after one update at lr 0, so its weights are the initialisation's.
+  $BIN/gea-sft --data runs/data/babyai-train-128-5k --context 1 --vision-stem conv --frame-summary cnn \
+    --visual-tokens batch --steps 1 --lr 0 --batch-size 16 --save-every 1 --val-every 100000 --log-every 1 \
+    --out runs/gea/s28-stage1-free
+  # session 16's levels and settings, PPO only (no stage-1 data to add), to session 16's 25 updates (204,800 steps)
+  $BIN/gea-rl --init runs/gea/s28-stage1-free --env-ids $IDS --envs-per-task 16 --render-size 128 --lr 4e-3 \
+    --value-lr 1e-3 --lora-r 16 --lora-alpha 32 --lora-dropout 0 --value-hidden 256 --updates 25 \
+    --out runs/rl/s28-stage1-free
+  for arm in runs/gea/s28-stage1-free:base runs/rl/s28-stage1-free/model:ppo25; do
+    $BIN/gea-leaderboard run --agent gea:${arm%%:*} "${LB[@]}" --out runs/lb/s28-free-${arm#*:}-greedy
+  done
+  $BIN/gea-leaderboard paired runs/lb/s28-free-ppo25-greedy runs/lb/s28-free-base-greedy
+fi
