@@ -16,6 +16,7 @@ the new capacity is learned from there.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -93,6 +94,21 @@ def _check_growth(name: str, current: int, size: int) -> bool:
     return size > current
 
 
+def _append_identity_layers(layers: nn.ModuleList, depth: int, make: Callable[[int], nn.Module],
+                            outputs: Callable[[nn.Module], tuple[nn.Linear, ...]], std: float) -> None:
+    """Append layers made by ``make(index)`` up to ``depth``, each the identity: its weights drawn with ``std``, then
+    the ``outputs`` projections (what the layer adds to the residual stream) zeroed."""
+    reference = next(layers.parameters())
+    for index in range(len(layers), depth):
+        layer = make(index).to(reference.device, reference.dtype)
+        for module in layer.modules():
+            if isinstance(module, nn.Linear):
+                _init_linear(module, std)
+        for linear in outputs(layer):
+            _zero(linear)
+        layers.append(_hooked_like(layer, layers[-1]))
+
+
 def _grow_text(language_model: nn.Module, sizes: dict[str, int]) -> None:
     from transformers.models.qwen2.modeling_qwen2 import Qwen2DecoderLayer
 
@@ -109,17 +125,10 @@ def _grow_text(language_model: nn.Module, sizes: dict[str, int]) -> None:
         config.intermediate_size = width
     depth = sizes.get("text_layers", config.num_hidden_layers)
     if _check_growth("text_layers", config.num_hidden_layers, depth):
-        reference = next(language_model.parameters())
         added = depth - config.num_hidden_layers
         config.layer_types = list(config.layer_types) + [config.layer_types[-1]] * added  # read by the new layers
-        for index in range(config.num_hidden_layers, depth):
-            layer = Qwen2DecoderLayer(config, index).to(reference.device, reference.dtype)
-            for module in layer.modules():
-                if isinstance(module, nn.Linear):
-                    _init_linear(module, std)
-            _zero(layer.self_attn.o_proj)
-            _zero(layer.mlp.down_proj)
-            language_model.layers.append(_hooked_like(layer, language_model.layers[-1]))
+        _append_identity_layers(language_model.layers, depth, lambda index: Qwen2DecoderLayer(config, index),
+                                lambda layer: (layer.self_attn.o_proj, layer.mlp.down_proj), std)
         config.num_hidden_layers = depth
 
 
@@ -138,15 +147,8 @@ def _grow_vision(vision_tower: nn.Module, sizes: dict[str, int]) -> None:
         config.intermediate_size = width
     depth = sizes.get("vision_layers", config.num_hidden_layers)
     if _check_growth("vision_layers", config.num_hidden_layers, depth):
-        reference = next(encoder.parameters())
-        for _ in range(config.num_hidden_layers, depth):
-            layer = SiglipEncoderLayer(config).to(reference.device, reference.dtype)
-            for module in layer.modules():
-                if isinstance(module, nn.Linear):
-                    _init_linear(module, std)
-            _zero(layer.self_attn.out_proj)
-            _zero(layer.mlp.fc2)
-            encoder.layers.append(_hooked_like(layer, encoder.layers[-1]))
+        _append_identity_layers(encoder.layers, depth, lambda index: SiglipEncoderLayer(config),
+                                lambda layer: (layer.self_attn.out_proj, layer.mlp.fc2), std)
         config.num_hidden_layers = depth
 
 
