@@ -682,6 +682,9 @@ if [[ $STAGE == dagger ]]; then  # session 26: DAgger labels on probe6k-replay2'
   for run in replay2-dagger replay2-dagger2; do  # six levels x 100, the shipped model's protocol (~8 min each)
     $BIN/gea-leaderboard run --agent gea:runs/gea/$run --benchmarks babyai --tasks $SIX --episodes 100 --workers 1 \
       "${LB[@]}" --out runs/lb/$run-six100
+  $BIN/gea-leaderboard run --agent gea:$G --benchmarks babyai --tasks $SIX --episodes 100 --workers 1 "${LB[@]}" \
+    --out runs/lb/s28-shipped-six100
+  $BIN/gea-leaderboard paired runs/lb/$run-six100 runs/lb/s28-shipped-six100
     $BIN/gea-leaderboard paired runs/lb/$run-six100 runs/lb/ft-miniwob-babyai17 --tasks $SIX
   done
   $BIN/gea-leaderboard paired runs/lb/replay2-dagger2-six100 runs/lb/replay2-dagger-six100
