@@ -43,8 +43,8 @@ def parse_growth(spec: str) -> dict[str, int]:
     return sizes
 
 
-def _init_linear(linear: nn.Linear, std: float) -> None:
-    nn.init.normal_(linear.weight, std=std)
+def _init_linear(linear: nn.Linear, std: float, generator: torch.Generator) -> None:
+    nn.init.normal_(linear.weight, std=std, generator=generator)
     if linear.bias is not None:
         nn.init.zeros_(linear.bias)
 
@@ -55,11 +55,11 @@ def _zero(linear: nn.Linear) -> None:
         nn.init.zeros_(linear.bias)
 
 
-def _wider_out(linear: nn.Linear, size: int, std: float) -> nn.Linear:
+def _wider_out(linear: nn.Linear, size: int, std: float, generator: torch.Generator) -> nn.Linear:
     """``linear`` with ``size`` outputs: its own rows first, new rows drawn with ``std``."""
     grown = nn.Linear(linear.in_features, size, bias=linear.bias is not None)
     grown.to(linear.weight.device, linear.weight.dtype)
-    _init_linear(grown, std)
+    _init_linear(grown, std, generator)
     with torch.no_grad():
         grown.weight[: linear.out_features] = linear.weight
         if linear.bias is not None:
@@ -95,7 +95,8 @@ def _check_growth(name: str, current: int, size: int) -> bool:
 
 
 def _append_identity_layers(layers: nn.ModuleList, depth: int, make: Callable[[int], nn.Module],
-                            outputs: Callable[[nn.Module], tuple[nn.Linear, ...]], std: float) -> None:
+                            outputs: Callable[[nn.Module], tuple[nn.Linear, ...]], std: float,
+                            generator: torch.Generator) -> None:
     """Append layers made by ``make(index)`` up to ``depth``, each the identity: its weights drawn with ``std``, then
     the ``outputs`` projections (what the layer adds to the residual stream) zeroed."""
     reference = next(layers.parameters())
@@ -103,13 +104,13 @@ def _append_identity_layers(layers: nn.ModuleList, depth: int, make: Callable[[i
         layer = make(index).to(reference.device, reference.dtype)
         for module in layer.modules():
             if isinstance(module, nn.Linear):
-                _init_linear(module, std)
+                _init_linear(module, std, generator)
         for linear in outputs(layer):
             _zero(linear)
         layers.append(_hooked_like(layer, layers[-1]))
 
 
-def _grow_text(language_model: nn.Module, sizes: dict[str, int]) -> None:
+def _grow_text(language_model: nn.Module, sizes: dict[str, int], generator: torch.Generator) -> None:
     from transformers.models.qwen2.modeling_qwen2 import Qwen2DecoderLayer
 
     config = language_model.config
@@ -118,8 +119,8 @@ def _grow_text(language_model: nn.Module, sizes: dict[str, int]) -> None:
     if _check_growth("text_intermediate", config.intermediate_size, width):
         for layer in language_model.layers:
             mlp = layer.mlp
-            mlp.gate_proj = _wider_out(mlp.gate_proj, width, std)
-            mlp.up_proj = _wider_out(mlp.up_proj, width, std)
+            mlp.gate_proj = _wider_out(mlp.gate_proj, width, std, generator)
+            mlp.up_proj = _wider_out(mlp.up_proj, width, std, generator)
             mlp.down_proj = _wider_in(mlp.down_proj, width)
             mlp.intermediate_size = width
         config.intermediate_size = width
@@ -128,11 +129,11 @@ def _grow_text(language_model: nn.Module, sizes: dict[str, int]) -> None:
         added = depth - config.num_hidden_layers
         config.layer_types = list(config.layer_types) + [config.layer_types[-1]] * added  # read by the new layers
         _append_identity_layers(language_model.layers, depth, lambda index: Qwen2DecoderLayer(config, index),
-                                lambda layer: (layer.self_attn.o_proj, layer.mlp.down_proj), std)
+                                lambda layer: (layer.self_attn.o_proj, layer.mlp.down_proj), std, generator)
         config.num_hidden_layers = depth
 
 
-def _grow_vision(vision_tower: nn.Module, sizes: dict[str, int]) -> None:
+def _grow_vision(vision_tower: nn.Module, sizes: dict[str, int], generator: torch.Generator) -> None:
     from transformers.models.siglip.modeling_siglip import SiglipEncoderLayer
 
     config = vision_tower.config
@@ -142,34 +143,32 @@ def _grow_vision(vision_tower: nn.Module, sizes: dict[str, int]) -> None:
     width = sizes.get("vision_intermediate", config.intermediate_size)
     if _check_growth("vision_intermediate", config.intermediate_size, width):
         for layer in encoder.layers:
-            layer.mlp.fc1 = _wider_out(layer.mlp.fc1, width, std)
+            layer.mlp.fc1 = _wider_out(layer.mlp.fc1, width, std, generator)
             layer.mlp.fc2 = _wider_in(layer.mlp.fc2, width)
         config.intermediate_size = width
     depth = sizes.get("vision_layers", config.num_hidden_layers)
     if _check_growth("vision_layers", config.num_hidden_layers, depth):
         _append_identity_layers(encoder.layers, depth, lambda index: SiglipEncoderLayer(config),
-                                lambda layer: (layer.self_attn.out_proj, layer.mlp.fc2), std)
+                                lambda layer: (layer.self_attn.out_proj, layer.mlp.fc2), std, generator)
         config.num_hidden_layers = depth
 
 
 def grow(model: Any, sizes: dict[str, int], seed: int = 0) -> Any:
     """Grow ``model`` (a :class:`~gea_agent.mllm.model.GEAModel`) in place to ``sizes`` and return it.
 
-    Its outputs are unchanged (``tests/test_gea_grow.py`` holds the logits to 1e-5); its config,
-    saved with it, records the new sizes so :meth:`GEAModel.load` rebuilds the grown architecture.
+    Its outputs are unchanged (``tests/test_gea_grow.py`` holds the LM's hidden states to 1e-5); its
+    config, saved with it, records the new sizes so :meth:`GEAModel.load` rebuilds the grown architecture.
+    The new weights are drawn from a generator seeded with ``seed`` (the global RNG is left alone).
     """
     unknown = sorted(set(sizes) - set(GROWABLE))
     if unknown:
         raise ValueError(f"cannot grow {unknown}; growable: {', '.join(GROWABLE)}")
-    torch.manual_seed(seed)
+    generator = torch.Generator().manual_seed(seed)
     core = model.backbone.model
-    _grow_text(core.language_model, sizes)
-    _grow_vision(core.vision_tower, sizes)
+    # the submodels' configs are the backbone config's text_config / vision_config, which save_pretrained writes
+    _grow_text(core.language_model, sizes, generator)
+    _grow_vision(core.vision_tower, sizes, generator)
     text, vision = core.language_model.config, core.vision_tower.config
-    model.backbone.config.text_config.num_hidden_layers = text.num_hidden_layers  # the same object in transformers
-    model.backbone.config.text_config.intermediate_size = text.intermediate_size  # 5; kept explicit for older ones
-    model.backbone.config.vision_config.num_hidden_layers = vision.num_hidden_layers
-    model.backbone.config.vision_config.intermediate_size = vision.intermediate_size
     backbone = replace(model.config.backbone, text_layers=text.num_hidden_layers,
                        text_intermediate=text.intermediate_size, vision_layers=vision.num_hidden_layers,
                        vision_intermediate=vision.intermediate_size)
